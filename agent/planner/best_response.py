@@ -1,0 +1,171 @@
+"""One bounded-rational best-response update by importance sampling (Eq. 6, Algorithm 1 l.5-19).
+
+Notation: D samples, horizon H, ``A_bar`` the agent's current mean action sequence (H, 3),
+``dA`` the perturbations from the prior q, ``beta`` the rationality level.
+
+The mean is stored as the part of the action the prior's policy does not give (the residual):
+a rollout executes ``a[k] = pi(s[k], g) + A_bar[k] + dA[k]`` (clipped to the speed limits only
+inside the rollout), and the update averages the unclipped ``A_bar + dA``. For the uninformed
+priors ``pi = 0`` and this is exactly Eq. (6). For a learned prior it keeps the policy from being
+counted twice across best-response iterations: ``A_bar`` never absorbs ``pi``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.planner.dynamics import Limits, clip_speed
+from agent.planner.geometry import Obstacles
+from agent.planner.utility import (
+    NO_PEERS,
+    UtilityWeights,
+    open_loop_utilities,
+    positions_utilities,
+)
+from agent.planner.weights import importance_weights
+from agent.priors.base import Prior
+
+
+@dataclass(frozen=True)
+class AgentProblem:
+    """What one agent's update needs besides its mean, prior and beta.
+
+    Attributes:
+        x0: (3,) current position [m].
+        goal: (3,) goal [m].
+        obstacles: static geometry.
+        limits: dynamics' time step and speed limits.
+        weights: reward weights.
+        peers: (P, H, 3) peers' predicted positions after each of the H steps [m]; (0, 0, 3)
+            when alone.
+    """
+
+    x0: np.ndarray
+    goal: np.ndarray
+    obstacles: Obstacles
+    limits: Limits
+    weights: UtilityWeights
+    peers: np.ndarray = field(default_factory=lambda: NO_PEERS)
+
+
+@dataclass(frozen=True)
+class BestResponseResult:
+    """Result of one update.
+
+    Attributes:
+        A_bar: (H, 3) new mean (residual) action sequence [m/s].
+        utilities: (D,) utility of each sample.
+        weights: (D,) normalised importance weights.
+        ess: effective sample size of the weights, in [1, D].
+    """
+
+    A_bar: np.ndarray
+    utilities: np.ndarray
+    weights: np.ndarray
+    ess: float
+
+
+def _mean_bound(prior: Prior, limits: Limits) -> float:
+    # A residual may need to cancel a full-speed policy action and replace it by another one.
+    return limits.speed_max_mps * (2.0 if prior.closed_loop else 1.0)
+
+
+def sample_utilities(
+    A_bar: np.ndarray, dA: np.ndarray, problem: AgentProblem, prior: Prior
+) -> np.ndarray:
+    """Utilities of the D rollouts of ``A_bar + dA`` under the prior (Algorithm 1 l.8-16).
+
+    Args:
+        A_bar: (H, 3) float64 mean [m/s]. dA: (H, 3, D) float64 perturbations [m/s].
+
+    Returns:
+        (D,) utilities.
+    """
+    p, lim, w, obs = problem, problem.limits, problem.weights, problem.obstacles
+    peers = np.ascontiguousarray(p.peers, dtype=np.float64)
+    goal = np.ascontiguousarray(p.goal, dtype=np.float64)
+    if not prior.closed_loop:
+        return open_loop_utilities(
+            np.ascontiguousarray(p.x0, dtype=np.float64), A_bar, dA, goal,
+            obs.spheres, obs.boxes, obs.bounds, peers,
+            lim.dt_s, lim.speed_min_mps, lim.speed_max_mps,
+            w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m,
+        )  # fmt: skip
+    H, _, D = dA.shape
+    s = np.tile(np.asarray(p.x0, dtype=np.float64), (D, 1))
+    P = np.empty((H, 3, D))
+    for k in range(H):  # closed loop: the prior sees the sampled state (l.11)
+        a = prior.act(s, goal) + A_bar[k] + dA[k].T
+        s = s + lim.dt_s * clip_speed(a, lim)
+        P[k] = s.T
+    return positions_utilities(
+        P, goal, obs.spheres, obs.boxes, obs.bounds, peers,
+        w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m,
+    )  # fmt: skip
+
+
+def best_response(
+    A_bar: np.ndarray,
+    problem: AgentProblem,
+    prior: Prior,
+    beta: float,
+    D: int,
+    rng: np.random.Generator,
+) -> BestResponseResult:
+    """One importance-sampling update of the mean action sequence (Eq. 6).
+
+    Args:
+        A_bar: (H, 3) current mean [m/s].
+        problem: the agent's state, goal, world and peers' predictions.
+        prior: the default policy q.
+        beta: rationality level (>= 0).
+        D: number of sampled action sequences (>= 1).
+        rng: the only source of randomness.
+
+    Returns:
+        The new mean and the diagnostics of this update.
+    """
+    if D < 1:
+        raise ValueError(f"best_response: D must be >= 1, got {D}")
+    if not beta >= 0:
+        raise ValueError(f"best_response: beta must be >= 0, got {beta}")
+    A_bar = np.ascontiguousarray(A_bar, dtype=np.float64)
+    H = A_bar.shape[0]
+    dA = prior.perturbations(rng, D, H)
+    U = sample_utilities(A_bar, dA, problem, prior)
+    w, ess = importance_weights(U, beta)
+    # Eq. (6): sum_d w_d (A_bar + dA_d) = A_bar + sum_d w_d dA_d, from the unclipped samples.
+    new = A_bar + dA @ w
+    bound = _mean_bound(prior, problem.limits)
+    n = np.linalg.norm(new, axis=1, keepdims=True)
+    new = np.where(n > bound, new * (bound / np.maximum(n, 1e-300)), new)
+    return BestResponseResult(A_bar=new, utilities=U, weights=w, ess=ess)
+
+
+def plan_rollout(
+    x0: np.ndarray, A_bar: np.ndarray, prior: Prior, goal: np.ndarray, limits: Limits
+) -> tuple[np.ndarray, np.ndarray]:
+    """The plan a mean stands for: its executed actions and the positions they reach.
+
+    Args:
+        x0: (3,) start [m]. A_bar: (H, 3) mean (residual) [m/s]. goal: (3,) [m].
+
+    Returns:
+        ``(actions, positions)``: (H, 3) feasible commands [m/s] and (H, 3) positions
+        ``p[1] .. p[H]`` [m].
+    """
+    H = A_bar.shape[0]
+    actions = np.empty((H, 3))
+    positions = np.empty((H, 3))
+    s = np.asarray(x0, dtype=np.float64).copy()
+    if not prior.closed_loop:
+        actions[:] = clip_speed(A_bar, limits)
+        positions[:] = s + limits.dt_s * np.cumsum(actions, axis=0)
+        return actions, positions
+    for k in range(H):
+        a = clip_speed(prior.act(s[None, :], goal)[0] + A_bar[k], limits)
+        s = s + limits.dt_s * a
+        actions[k], positions[k] = a, s
+    return actions, positions

@@ -1,0 +1,129 @@
+"""One grammar for prior specs, shared by scenario files and every CLI.
+
+    SPEC   := KIND [":" PARAM ("," PARAM)*]
+    PARAM  := NAME "=" VALUE
+
+Kinds and their parameters (speeds in m/s):
+
+    uniform   half_width=1.0  eps=0
+    gaussian  sigma=0.5       eps=0
+
+``eps`` is the spread (standard deviation) of the exploration noise epsilon added on top of any
+prior. In a TOML scenario the same spec may be written as a table:
+``prior = { kind = "gaussian", sigma = 0.5 }``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from agent.priors.base import GaussianPrior, Prior, UniformPrior
+
+
+class PriorSpecError(ValueError):
+    """Raised when a prior spec does not parse or names a bad parameter or value."""
+
+
+@dataclass(frozen=True)
+class _Kind:
+    params: Mapping[str, float]  # name -> default
+    build: Callable[..., Prior]
+
+
+_KINDS: dict[str, _Kind] = {
+    "uniform": _Kind(
+        {"half_width": 1.0, "eps": 0.0},
+        lambda half_width, eps: UniformPrior(half_width_mps=half_width, eps_mps=eps),
+    ),
+    "gaussian": _Kind(
+        {"sigma": 0.5, "eps": 0.0},
+        lambda sigma, eps: GaussianPrior(sigma_mps=sigma, eps_mps=eps),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class PriorSpec:
+    """A parsed prior spec: its kind and every parameter, defaults filled in."""
+
+    kind: str
+    params: tuple[tuple[str, float], ...]
+
+    def build(self) -> Prior:
+        """Construct the prior this spec describes."""
+        try:
+            return _KINDS[self.kind].build(**dict(self.params))
+        except ValueError as e:
+            raise PriorSpecError(f"prior spec '{self}': {e}") from e
+
+    def __str__(self) -> str:
+        return self.kind + (":" + ",".join(f"{k}={v:g}" for k, v in self.params) if self.params else "")
+
+
+def _number(spec: str, name: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise PriorSpecError(f"prior spec '{spec}': {name} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise PriorSpecError(
+            f"prior spec '{spec}': {name} must be a number, got {value!r}"
+        ) from None
+    if x != x or x in (float("inf"), float("-inf")):
+        raise PriorSpecError(f"prior spec '{spec}': {name} must be finite, got {value!r}")
+    return x
+
+
+def _from_parts(text: str, kind: str, raw: Mapping[str, Any]) -> PriorSpec:
+    if kind not in _KINDS:
+        raise PriorSpecError(
+            f"prior spec '{text}': unknown kind '{kind}', expected one of {sorted(_KINDS)}"
+        )
+    allowed = _KINDS[kind].params
+    unknown = sorted(set(raw) - set(allowed))
+    if unknown:
+        raise PriorSpecError(
+            f"prior spec '{text}': unknown parameter '{unknown[0]}' for {kind}, "
+            f"expected any of {sorted(allowed)}"
+        )
+    params = {name: _number(text, name, raw.get(name, default)) for name, default in allowed.items()}
+    spec = PriorSpec(kind, tuple(params.items()))
+    spec.build()  # validates values (e.g. sigma > 0) with the prior's own message
+    return spec
+
+
+def parse_prior_spec(spec: str | Mapping[str, Any]) -> PriorSpec:
+    """Parse a spec string (``"gaussian:sigma=0.5"``) or table (``{"kind": "gaussian", ...}``)."""
+    if isinstance(spec, Mapping):
+        raw = dict(spec)
+        kind = raw.pop("kind", None)
+        if not isinstance(kind, str):
+            raise PriorSpecError(f"prior table {dict(spec)!r}: needs a string 'kind'")
+        return _from_parts(str(dict(spec)), kind.strip(), raw)
+    if not isinstance(spec, str):
+        raise PriorSpecError(f"prior spec must be a string or a table, got {spec!r}")
+    text = spec.strip()
+    kind, _, rest = text.partition(":")
+    raw: dict[str, str] = {}
+    if rest.strip():
+        for part in rest.split(","):
+            name, eq, value = part.partition("=")
+            if not eq or not name.strip():
+                raise PriorSpecError(
+                    f"prior spec '{text}': expected NAME=VALUE, got '{part.strip()}'"
+                )
+            if name.strip() in raw:
+                raise PriorSpecError(f"prior spec '{text}': '{name.strip()}' given twice")
+            raw[name.strip()] = value.strip()
+    elif rest or not kind.strip():
+        raise PriorSpecError(f"prior spec '{text}': expected KIND[:NAME=VALUE,...]")
+    return _from_parts(text, kind.strip(), raw)
+
+
+def build_prior(spec: str | Mapping[str, Any] | PriorSpec) -> Prior:
+    """Parse (if needed) and build a prior."""
+    if not isinstance(spec, PriorSpec):
+        spec = parse_prior_spec(spec)
+    return spec.build()
