@@ -1,0 +1,132 @@
+"""`coordinator`: the command line for people.
+
+    coordinator launch SCENARIO --in-process [--json] [--plot out.png] [--seed N]
+                       [--samples D] [--prior SPEC] [--order sequential|simultaneous]
+    coordinator scenarios
+
+SCENARIO is a shipped scenario's name (``coordinator scenarios`` lists them) or a TOML file.
+Exit codes: 0 the run completed (whatever its outcome; read ``success``), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from sim_world.scenario import ScenarioError, load_scenario, shipped_scenarios
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+
+
+@dataclass(frozen=True)
+class LaunchConfig:
+    """Options of `coordinator launch`.
+
+    Attributes:
+        scenario: shipped scenario name or TOML path.
+        in_process: plan every agent in this process.
+        json: print the summary as one JSON object instead of a table.
+        plot: write a PNG of the trajectories here.
+        seed, samples, prior, order, beta, steps: overrides of the scenario's values.
+        progress: show a progress bar on stderr.
+    """
+
+    scenario: str
+    in_process: bool = False
+    json: bool = False
+    plot: Path | None = None
+    seed: int | None = None
+    samples: int | None = None
+    prior: str | None = None
+    order: str | None = None
+    beta: float | None = None
+    steps: int | None = None
+    progress: bool = False
+
+
+class CliError(Exception):
+    """Raised for bad command-line input; the message is printed and the exit code is 2."""
+
+
+def launch(cfg: LaunchConfig) -> int:
+    """Run `coordinator launch`; return the exit code."""
+    if not cfg.in_process:
+        raise CliError(
+            "the distributed launch (one process per agent over Zenoh) is not in this "
+            "version yet; run the scenario with --in-process"
+        )
+    if cfg.plot is not None and not cfg.plot.parent.is_dir():
+        raise CliError(f"--plot: folder {str(cfg.plot.parent)!r} does not exist")
+    try:
+        scenario = load_scenario(cfg.scenario).with_overrides(
+            seed=cfg.seed, num_samples=cfg.samples, prior=cfg.prior, order=cfg.order,
+            beta=cfg.beta, steps=cfg.steps,
+        )  # fmt: skip
+    except ScenarioError as e:
+        raise CliError(str(e)) from None
+    from coordinator.inprocess import run_in_process  # the planner's JIT loads only when needed
+    from coordinator.summary import format_summary
+
+    _, summary = run_in_process(scenario, progress=cfg.progress)
+    if cfg.plot is not None:
+        from coordinator.plot import plot_summary
+
+        plot_summary(scenario, summary, cfg.plot)
+    if cfg.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary))
+        if cfg.plot is not None:
+            print(f"plot written to {cfg.plot}")
+    return EXIT_OK
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="coordinator", description="Operate a team of bounded-rational drones.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    la = sub.add_parser("launch", help="fly a scenario in simulation and print a summary",
+                        description="Fly a scenario in simulation and print a summary.")  # fmt: skip
+    la.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
+    la.add_argument("--in-process", action="store_true", help="plan every agent in this process")
+    la.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    la.add_argument("--plot", type=Path, metavar="PNG", help="write the trajectories to this PNG")
+    la.add_argument("--seed", type=int, help="run seed (overrides the scenario)")
+    la.add_argument("--samples", type=int, metavar="D", help="samples per update for every agent")
+    la.add_argument("--prior", metavar="SPEC", help="prior for every agent, e.g. 'gaussian:sigma=0.5'")
+    la.add_argument("--order", choices=["sequential", "simultaneous"], help="IBR order")
+    la.add_argument("--beta", type=float, help="rationality level for every agent")
+    la.add_argument("--steps", type=int, metavar="T", help="most executed steps")
+    la.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                    help="progress bar on stderr (default: when stderr is a terminal)")  # fmt: skip
+    sub.add_parser("scenarios", help="list the shipped scenarios")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `coordinator` console script."""
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "scenarios":
+            for name in shipped_scenarios():
+                print(f"{name:<12} {load_scenario(name).description}")
+            return EXIT_OK
+        cfg = LaunchConfig(
+            scenario=args.scenario, in_process=args.in_process, json=args.json, plot=args.plot,
+            seed=args.seed, samples=args.samples, prior=args.prior, order=args.order,
+            beta=args.beta, steps=args.steps,
+            progress=sys.stderr.isatty() if args.progress is None else args.progress,
+        )  # fmt: skip
+        return launch(cfg)
+    except CliError as e:
+        print(f"coordinator: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

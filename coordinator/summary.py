@@ -1,0 +1,108 @@
+"""The run summary every launch mode prints: per agent, goal reached, collisions, clearance,
+utility, time; as a table for people or one JSON object for machines."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agent.planner.episode import EpisodeResult
+from agent.planner.utility import step_rewards
+from sim_world.scenario import Scenario
+from sim_world.world import World, evaluate_trajectory
+
+
+def executed_utilities(scenario: Scenario, positions: np.ndarray) -> np.ndarray:
+    """J of each agent: the sum of its step rewards over the executed steps.
+
+    The same reward as the planner's utility (Eq. 1), evaluated on the executed trajectory with
+    the other agents' executed positions as peers.
+
+    Args:
+        positions: (T+1, N, 3) executed trajectory [m].
+
+    Returns:
+        (N,) utilities.
+    """
+    pos = np.asarray(positions, dtype=np.float64)[1:]  # (T, N, 3): the start is not a step
+    goals = scenario.goals()
+    N = pos.shape[1]
+    J = np.empty(N)
+    for i in range(N):
+        peers = np.ascontiguousarray(np.delete(pos, i, axis=1).transpose(1, 0, 2))
+        J[i] = step_rewards(pos[:, i], goals[i], scenario.obstacles, scenario.weights, peers).sum()
+    return J
+
+
+def summarize(
+    scenario: Scenario, result: EpisodeResult, *, mode: str, wall_time_s: float
+) -> dict[str, Any]:
+    """The summary as a JSON-ready dict.
+
+    Keys: ``scenario``, ``mode``, ``seed``, ``order``, ``steps``, ``dt_s``, ``success``,
+    ``collisions_total``, ``wall_time_s`` and ``agents``; each agent has ``id``, ``group``,
+    ``prior``, ``beta``, ``num_samples``, ``reached_goal``, ``time_to_goal_s``, ``collisions``,
+    ``min_clearance_m``, ``final_distance_m``, ``utility``, ``mean_ess`` and ``positions``
+    ((T+1) x 3).
+    """
+    world = World(scenario.obstacles, scenario.drone_radius_m)
+    goals = scenario.goals()
+    m = evaluate_trajectory(world, result.positions, goals)
+    J = executed_utilities(scenario, result.positions)
+    dt = scenario.limits.dt_s
+    agents = []
+    for i, a in enumerate(scenario.agents):
+        reached = bool(result.reached_step[i] >= 0)
+        agents.append({
+            "id": a.id,
+            "group": a.group,
+            "prior": str(a.prior),
+            "beta": a.beta,
+            "num_samples": a.num_samples,
+            "reached_goal": reached,
+            "time_to_goal_s": round(float(result.reached_step[i]) * dt, 6) if reached else None,
+            "collisions": int(m.collision_steps[i]),
+            "min_clearance_m": float(m.min_clearance_m[i]),
+            "final_distance_m": float(m.final_distance_m[i]),
+            "utility": float(J[i]),
+            "mean_ess": float(result.ess[:, i].mean()) if result.steps else None,
+            "positions": result.positions[:, i].tolist(),
+        })  # fmt: skip
+    collisions_total = int(m.collision_steps.sum())
+    return {
+        "scenario": scenario.name,
+        "mode": mode,
+        "seed": scenario.episode.seed,
+        "order": scenario.episode.order,
+        "steps": int(result.steps),
+        "dt_s": dt,
+        "success": bool(all(a["reached_goal"] for a in agents) and collisions_total == 0),
+        "collisions_total": collisions_total,
+        "wall_time_s": round(wall_time_s, 3),
+        "agents": agents,
+    }
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The summary as a table for people."""
+    lines = [
+        f"scenario {summary['scenario']} ({summary['mode']}, order {summary['order']}, "
+        f"seed {summary['seed']}): {summary['steps']} steps of {summary['dt_s']:g} s, "
+        f"{summary['wall_time_s']:.2f} s wall time",
+        "",
+        f"{'agent':<8} {'prior':<28} {'beta':>6} {'D':>6} {'goal':>5} {'t_goal':>7} "
+        f"{'coll':>5} {'min_clear':>10} {'utility':>10}",
+    ]
+    for a in summary["agents"]:
+        t_goal = f"{a['time_to_goal_s']:.1f}s" if a["time_to_goal_s"] is not None else "-"
+        lines.append(
+            f"{a['id']:<8} {a['prior']:<28} {a['beta']:>6g} {a['num_samples']:>6} "
+            f"{'yes' if a['reached_goal'] else 'NO':>5} {t_goal:>7} {a['collisions']:>5} "
+            f"{a['min_clearance_m']:>9.3f}m {a['utility']:>10.1f}"
+        )
+    verdict = "SUCCESS" if summary["success"] else "FAILED"
+    lines += ["", f"{verdict}: {sum(a['reached_goal'] for a in summary['agents'])}/"
+              f"{len(summary['agents'])} agents reached their goals, "
+              f"{summary['collisions_total']} collision steps"]  # fmt: skip
+    return "\n".join(lines)

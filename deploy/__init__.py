@@ -1,0 +1,1 @@
+"""Binding agents to physical Crazyflies through cflib (issue: deploy). Nothing here yet."""

@@ -1,0 +1,385 @@
+"""Scenario files (TOML): the world, the planner parameters and the agents, validated on load.
+
+Every error names the file, the field and what was wrong, for example::
+
+    env1.toml: agents[0].start: (12.0, 1.0, 1.0) is outside the bounds (0, 0, 0)..(10, 10, 4)
+
+The format, field by field, is in docs/scenarios.md; the shipped files in this package's
+``scenarios/`` folder are examples of every field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+import numpy as np
+
+from agent.planner.dynamics import Limits
+from agent.planner.episode import EpisodeConfig
+from agent.planner.geometry import Obstacles, obstacle_distance
+from agent.planner.ibr import AgentParams
+from agent.planner.utility import UtilityWeights
+from agent.priors.spec import PriorSpec, PriorSpecError, parse_prior_spec
+from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+
+
+class ScenarioError(ValueError):
+    """Raised when a scenario file cannot be read, does not parse, or fails validation."""
+
+
+Vec3 = tuple[float, float, float]
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0)]
+MAX_AGENTS = 64
+MAX_OBSTACLES = 4096
+
+
+class _Sphere(msgspec.Struct, forbid_unknown_fields=True):
+    center: Vec3
+    radius: Positive
+
+
+class _Box(msgspec.Struct, forbid_unknown_fields=True):
+    min: Vec3
+    max: Vec3
+
+
+class _World(msgspec.Struct, forbid_unknown_fields=True):
+    bounds_min: Vec3
+    bounds_max: Vec3
+    drone_radius_m: Positive = 0.07
+    spheres: Annotated[list[_Sphere], msgspec.Meta(max_length=MAX_OBSTACLES)] = []
+    boxes: Annotated[list[_Box], msgspec.Meta(max_length=MAX_OBSTACLES)] = []
+
+
+class _Planner(msgspec.Struct, forbid_unknown_fields=True):
+    dt_s: Positive = 0.2
+    horizon_steps: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 20
+    steps: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = 80
+    num_samples: Annotated[int, msgspec.Meta(ge=1, le=1_000_000)] = 100
+    beta: NonNegative = 0.1
+    prior: str | dict[str, Any] = "uniform"
+    ibr_rounds: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 3
+    updates_per_round: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 1
+    order: Literal["sequential", "simultaneous"] = "sequential"
+    speed_min_mps: NonNegative = 0.0
+    speed_max_mps: Positive = 1.0
+    goal_tolerance_m: Positive = 0.3
+    stop_at_goal: bool = True
+    seed: Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)] = 0
+
+
+class _Utility(msgspec.Struct, forbid_unknown_fields=True):
+    goal_weight: NonNegative = 10.0
+    collision_weight: NonNegative = 200.0
+    safety_radius_m: Positive = 0.25
+    separation_m: Positive = 0.5
+
+
+class _Agent(msgspec.Struct, forbid_unknown_fields=True):
+    id: str
+    start: Vec3
+    goal: Vec3
+    beta: NonNegative | None = None
+    prior: str | dict[str, Any] | None = None
+    num_samples: Annotated[int, msgspec.Meta(ge=1, le=1_000_000)] | None = None
+    group: str | None = None
+
+
+class _File(msgspec.Struct, forbid_unknown_fields=True):
+    name: str
+    world: _World
+    agents: Annotated[list[_Agent], msgspec.Meta(min_length=1, max_length=MAX_AGENTS)]
+    description: str = ""
+    planner: _Planner = msgspec.field(default_factory=_Planner)
+    utility: _Utility = msgspec.field(default_factory=_Utility)
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One agent of a scenario, with the planner defaults applied.
+
+    Attributes:
+        id: agent id (also its bus name). start, goal: (3,) [m].
+        beta: rationality level. prior: parsed prior spec. num_samples: D.
+        group: optional label (experiments report scores per group).
+    """
+
+    id: str
+    start: np.ndarray
+    goal: np.ndarray
+    beta: float
+    prior: PriorSpec
+    num_samples: int
+    group: str | None = None
+
+    def params(self) -> AgentParams:
+        """The planner's view of this agent (builds the prior)."""
+        return AgentParams(beta=self.beta, prior=self.prior.build(), num_samples=self.num_samples)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded, validated scenario.
+
+    Attributes:
+        name: scenario name. source: the file it came from (for messages).
+        obstacles: the static world. drone_radius_m: physical radius for ground truth [m].
+        limits, weights, episode: planner parameters.
+        agents: the agents, in file order.
+    """
+
+    name: str
+    source: str
+    description: str
+    obstacles: Obstacles
+    drone_radius_m: float
+    limits: Limits
+    weights: UtilityWeights
+    episode: EpisodeConfig
+    agents: tuple[AgentConfig, ...]
+
+    @property
+    def ids(self) -> list[str]:
+        return [a.id for a in self.agents]
+
+    def starts(self) -> np.ndarray:
+        """(N, 3) start positions [m]."""
+        return np.array([a.start for a in self.agents])
+
+    def goals(self) -> np.ndarray:
+        """(N, 3) goals [m]."""
+        return np.array([a.goal for a in self.agents])
+
+    def with_overrides(
+        self,
+        *,
+        seed: int | None = None,
+        num_samples: int | None = None,
+        prior: str | None = None,
+        order: str | None = None,
+        beta: float | None = None,
+        steps: int | None = None,
+    ) -> Scenario:
+        """A copy with command-line overrides applied to every agent; bad values raise
+        `ScenarioError` naming the option."""
+        episode, agents = self.episode, list(self.agents)
+        if seed is not None:
+            if seed < 0:
+                raise ScenarioError(f"--seed must be >= 0, got {seed}")
+            episode = dataclasses.replace(episode, seed=seed)
+        if order is not None:
+            if order not in ("sequential", "simultaneous"):
+                raise ScenarioError(
+                    f"--order must be 'sequential' or 'simultaneous', got {order!r}"
+                )
+            episode = dataclasses.replace(episode, order=order)
+        if steps is not None:
+            if steps < 1:
+                raise ScenarioError(f"--steps must be >= 1, got {steps}")
+            episode = dataclasses.replace(episode, steps=steps)
+        if num_samples is not None:
+            if not 1 <= num_samples <= 1_000_000:
+                raise ScenarioError(f"--samples must be in 1..1000000, got {num_samples}")
+            agents = [dataclasses.replace(a, num_samples=num_samples) for a in agents]
+        if beta is not None:
+            if not (beta >= 0 and math.isfinite(beta)):
+                raise ScenarioError(f"--beta must be a finite number >= 0, got {beta}")
+            agents = [dataclasses.replace(a, beta=beta) for a in agents]
+        if prior is not None:
+            try:
+                spec = parse_prior_spec(prior)
+            except PriorSpecError as e:
+                raise ScenarioError(f"--prior: {e}") from None
+            agents = [dataclasses.replace(a, prior=spec) for a in agents]
+        return dataclasses.replace(self, episode=episode, agents=tuple(agents))
+
+
+_SCENARIO_DIR = "sim_world.scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    files = resources.files(_SCENARIO_DIR).iterdir()
+    return sorted(f.name[: -len(".toml")] for f in files if f.name.endswith(".toml"))
+
+
+def _path_of(err: msgspec.ValidationError) -> tuple[str, str]:
+    msg = str(err)
+    m = re.search(r" - at `\$(.*)`$", msg)
+    if not m:
+        return "", msg
+    field = m.group(1).lstrip(".")
+    return field, msg[: m.start()]
+
+
+def _fail(source: str, field: str, what: str) -> ScenarioError:
+    return ScenarioError(f"{source}: {field}: {what}" if field else f"{source}: {what}")
+
+
+def _fmt(v: Any) -> str:
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
+def _check_finite(source: str, raw: _File) -> None:
+    def vec(field: str, v: Vec3) -> None:
+        if not all(math.isfinite(x) for x in v):
+            raise _fail(source, field, f"must be finite, got {_fmt(v)}")
+
+    vec("world.bounds_min", raw.world.bounds_min)
+    vec("world.bounds_max", raw.world.bounds_max)
+    for i, s in enumerate(raw.world.spheres):
+        vec(f"world.spheres[{i}].center", s.center)
+        if not math.isfinite(s.radius):
+            raise _fail(source, f"world.spheres[{i}].radius", f"must be finite, got {s.radius}")
+    for i, b in enumerate(raw.world.boxes):
+        vec(f"world.boxes[{i}].min", b.min)
+        vec(f"world.boxes[{i}].max", b.max)
+    for i, a in enumerate(raw.agents):
+        vec(f"agents[{i}].start", a.start)
+        vec(f"agents[{i}].goal", a.goal)
+    for section in ("world", "planner", "utility"):
+        for f in msgspec.structs.fields(getattr(raw, section)):
+            v = getattr(getattr(raw, section), f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise _fail(source, f"{section}.{f.name}", f"must be finite, got {v}")
+    for i, a in enumerate(raw.agents):
+        if a.beta is not None and not math.isfinite(a.beta):
+            raise _fail(source, f"agents[{i}].beta", f"must be finite, got {a.beta}")
+
+
+def _build(source: str, raw: _File) -> Scenario:
+    _check_finite(source, raw)
+    w, pl = raw.world, raw.planner
+    lo, hi = np.array(w.bounds_min), np.array(w.bounds_max)
+    if np.any(hi <= lo):
+        raise _fail(source, "world.bounds_max", f"must exceed bounds_min on every axis, got "
+                    f"{_fmt(w.bounds_min)}..{_fmt(w.bounds_max)}")  # fmt: skip
+    for i, b in enumerate(w.boxes):
+        if any(b.max[j] <= b.min[j] for j in range(3)):
+            raise _fail(source, f"world.boxes[{i}].max",
+                        f"must exceed min on every axis, got {_fmt(b.min)}..{_fmt(b.max)}")  # fmt: skip
+    obstacles = Obstacles(
+        spheres=np.array([[*s.center, s.radius] for s in w.spheres]).reshape(-1, 4),
+        boxes=np.array([[*b.min, *b.max] for b in w.boxes]).reshape(-1, 6),
+        bounds=np.concatenate([lo, hi]),
+    )
+    if pl.speed_min_mps > pl.speed_max_mps:
+        raise _fail(source, "planner.speed_min_mps",
+                    f"must not exceed speed_max_mps ({pl.speed_max_mps:g}), got {pl.speed_min_mps:g}")  # fmt: skip
+    try:
+        default_prior = parse_prior_spec(pl.prior)
+    except PriorSpecError as e:
+        raise _fail(source, "planner.prior", str(e)) from None
+
+    agents: list[AgentConfig] = []
+    seen: dict[str, int] = {}
+    r = w.drone_radius_m
+    for i, a in enumerate(raw.agents):
+        try:
+            validate_agent_id(a.id)
+        except InvalidAgentIdError as e:
+            raise _fail(source, f"agents[{i}].id", str(e)) from None
+        if a.id in seen:
+            raise _fail(source, f"agents[{i}].id", f"duplicate id {a.id!r} (also agents[{seen[a.id]}])")
+        seen[a.id] = i
+        for name in ("start", "goal"):
+            p = np.array(getattr(a, name))
+            if np.any(p - r < lo) or np.any(p + r > hi):
+                raise _fail(source, f"agents[{i}].{name}",
+                            f"{_fmt(p)} is outside the bounds {_fmt(lo)}..{_fmt(hi)} "
+                            f"(with the drone radius {r:g} m)")  # fmt: skip
+            if obstacle_distance(p, obstacles) < r:
+                raise _fail(source, f"agents[{i}].{name}", f"{_fmt(p)} is inside an obstacle")
+        try:
+            prior = default_prior if a.prior is None else parse_prior_spec(a.prior)
+        except PriorSpecError as e:
+            raise _fail(source, f"agents[{i}].prior", str(e)) from None
+        agents.append(AgentConfig(
+            id=a.id, start=np.array(a.start), goal=np.array(a.goal),
+            beta=pl.beta if a.beta is None else a.beta, prior=prior,
+            num_samples=pl.num_samples if a.num_samples is None else a.num_samples,
+            group=a.group,
+        ))  # fmt: skip
+    starts = np.array([a.start for a in agents])
+    for i in range(len(agents)):
+        for j in range(i):
+            if np.linalg.norm(starts[i] - starts[j]) < 2 * r:
+                raise _fail(source, f"agents[{i}].start",
+                            f"overlaps agents[{j}].start ({agents[j].id!r})")  # fmt: skip
+    try:
+        limits = Limits(dt_s=pl.dt_s, speed_min_mps=pl.speed_min_mps, speed_max_mps=pl.speed_max_mps)
+        u = raw.utility
+        weights = UtilityWeights(goal_weight=u.goal_weight, collision_weight=u.collision_weight,
+                                 safety_radius_m=u.safety_radius_m, separation_m=u.separation_m)  # fmt: skip
+    except ValueError as e:
+        raise _fail(source, "planner", str(e)) from None
+    episode = EpisodeConfig(
+        steps=pl.steps, horizon_steps=pl.horizon_steps, n_ibr=pl.ibr_rounds,
+        n_up=pl.updates_per_round, order=pl.order, goal_tolerance_m=pl.goal_tolerance_m,
+        stop_at_goal=pl.stop_at_goal, seed=pl.seed,
+    )  # fmt: skip
+    return Scenario(
+        name=raw.name, source=source, description=raw.description, obstacles=obstacles,
+        drone_radius_m=r, limits=limits, weights=weights, episode=episode, agents=tuple(agents),
+    )  # fmt: skip
+
+
+def parse_scenario(text: str | bytes, source: str = "<scenario>") -> Scenario:
+    """Parse and validate scenario TOML; ``source`` names it in error messages."""
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise _fail(source, "", f"not UTF-8 text ({e})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise _fail(source, "", f"not valid TOML: {e}") from None
+    try:
+        raw = msgspec.convert(data, type=_File)
+    except msgspec.ValidationError as e:
+        field, what = _path_of(e)
+        if what.startswith("Object contains unknown field"):
+            m = re.search(r"`(.*)`", what)
+            unknown = m.group(1) if m else "?"
+            field = f"{field}.{unknown}" if field else unknown
+            what = "unknown field"
+        elif what.startswith("Object missing required field"):
+            m = re.search(r"`(.*)`", what)
+            missing = m.group(1) if m else "?"
+            field = f"{field}.{missing}" if field else missing
+            what = "missing required field"
+        raise _fail(source, field, what) from None
+    return _build(source, raw)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a shipped scenario by name (``env1``) or any scenario file by path.
+
+    Raises:
+        ScenarioError: the file is missing, unreadable or invalid; the message says which.
+    """
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists() or "/" in str(name_or_path):
+        try:
+            data = p.read_bytes()
+        except OSError as e:
+            raise ScenarioError(f"{p}: cannot read scenario file ({e.strerror})") from None
+        return parse_scenario(data, source=str(p))
+    name = str(name_or_path)
+    if name not in shipped_scenarios():
+        raise ScenarioError(
+            f"unknown scenario {name!r}: not a file, and not one of the shipped scenarios "
+            f"{', '.join(shipped_scenarios())}"
+        )
+    res = resources.files(_SCENARIO_DIR).joinpath(f"{name}.toml")
+    return parse_scenario(res.read_bytes(), source=f"{name}.toml")
