@@ -1,1 +1,1 @@
-"""The per-drone agent: the planning core (`agent.planner`) and its default policies (`agent.priors`)."""
+"""The per-drone agent: the planning core (`agent.planner`) and its priors (`agent.priors`)."""

@@ -5,7 +5,8 @@
     coordinator scenarios
 
 SCENARIO is a shipped scenario's name (``coordinator scenarios`` lists them) or a TOML file.
-Exit codes: 0 the run completed (whatever its outcome; read ``success``), 2 bad input.
+Exit codes: 0 the run completed (whatever its outcome; read ``success``), 2 bad input,
+130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from sim_world.scenario import ScenarioError, load_scenario, shipped_scenarios
 
 EXIT_OK = 0
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 @dataclass(frozen=True)
@@ -64,15 +66,25 @@ def launch(cfg: LaunchConfig) -> int:
         raise CliError(f"--plot: folder {str(cfg.plot.parent)!r} does not exist")
     try:
         scenario = load_scenario(cfg.scenario).with_overrides(
-            seed=cfg.seed, num_samples=cfg.samples, prior=cfg.prior, order=cfg.order,
-            beta=cfg.beta, steps=cfg.steps,
-        )  # fmt: skip
+            seed=cfg.seed,
+            num_samples=cfg.samples,
+            prior=cfg.prior,
+            order=cfg.order,
+            beta=cfg.beta,
+            steps=cfg.steps,
+        )
     except ScenarioError as e:
         raise CliError(str(e)) from None
-    from coordinator.inprocess import run_in_process  # the planner's JIT loads only when needed
+    # The planner (and its compiled kernels) load only when a run needs them.
+    from coordinator.inprocess import RunInterruptedError, run_in_process, stop_on_signals
     from coordinator.summary import format_summary
 
-    _, summary = run_in_process(scenario, progress=cfg.progress)
+    try:
+        with stop_on_signals() as stop:
+            _, summary = run_in_process(scenario, progress=cfg.progress, stop=stop)
+    except RunInterruptedError as e:
+        print(f"coordinator: {e}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if cfg.plot is not None:
         from coordinator.plot import plot_summary
 
@@ -87,22 +99,35 @@ def launch(cfg: LaunchConfig) -> int:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="coordinator", description="Operate a team of bounded-rational drones.")
+    p = argparse.ArgumentParser(
+        prog="coordinator", description="Operate a team of bounded-rational drones."
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    la = sub.add_parser("launch", help="fly a scenario in simulation and print a summary",
-                        description="Fly a scenario in simulation and print a summary.")  # fmt: skip
-    la.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
+    la = sub.add_parser(
+        "launch",
+        help="fly a scenario in simulation and print a summary",
+        description="Fly a scenario in simulation and print a summary.",
+    )
+    la.add_argument(
+        "scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file"
+    )
     la.add_argument("--in-process", action="store_true", help="plan every agent in this process")
     la.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     la.add_argument("--plot", type=Path, metavar="PNG", help="write the trajectories to this PNG")
     la.add_argument("--seed", type=int, help="run seed (overrides the scenario)")
     la.add_argument("--samples", type=int, metavar="D", help="samples per update for every agent")
-    la.add_argument("--prior", metavar="SPEC", help="prior for every agent, e.g. 'gaussian:sigma=0.5'")
+    la.add_argument(
+        "--prior", metavar="SPEC", help="prior for every agent, e.g. 'gaussian:sigma=0.5'"
+    )
     la.add_argument("--order", choices=["sequential", "simultaneous"], help="IBR order")
     la.add_argument("--beta", type=float, help="rationality level for every agent")
     la.add_argument("--steps", type=int, metavar="T", help="most executed steps")
-    la.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                    help="progress bar on stderr (default: when stderr is a terminal)")  # fmt: skip
+    la.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return p
 
@@ -117,15 +142,25 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{name:<12} {load_scenario(name).description}")
             return EXIT_OK
         cfg = LaunchConfig(
-            scenario=args.scenario, in_process=args.in_process, json=args.json, plot=args.plot,
-            seed=args.seed, samples=args.samples, prior=args.prior, order=args.order,
-            beta=args.beta, steps=args.steps,
+            scenario=args.scenario,
+            in_process=args.in_process,
+            json=args.json,
+            plot=args.plot,
+            seed=args.seed,
+            samples=args.samples,
+            prior=args.prior,
+            order=args.order,
+            beta=args.beta,
+            steps=args.steps,
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
-        )  # fmt: skip
+        )
         return launch(cfg)
     except CliError as e:
         print(f"coordinator: error: {e}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("coordinator: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

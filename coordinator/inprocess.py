@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from tqdm import tqdm
@@ -12,20 +16,70 @@ from coordinator.summary import summarize
 from sim_world.scenario import Scenario
 
 
+class RunInterruptedError(Exception):
+    """Raised when a stop was requested (SIGINT or SIGTERM) during a run."""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__(f"interrupted after {steps} steps")
+        self.steps = steps
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT and SIGTERM while the block runs.
+
+    Python's default SIGINT handler raises KeyboardInterrupt wherever the interpreter is, and
+    inside a compiled kernel call that surfaces as a SystemError; a flag checked between steps
+    stops the run at a clean point instead.
+    """
+    stop = threading.Event()
+    previous = {
+        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def run_in_process(
-    scenario: Scenario, *, progress: bool = False
+    scenario: Scenario, *, progress: bool = False, stop: threading.Event | None = None
 ) -> tuple[EpisodeResult, dict[str, Any]]:
-    """Fly the scenario with Algorithm 1 in one process; return the result and its summary."""
+    """Fly the scenario with Algorithm 1 in one process; return the result and its summary.
+
+    Raises:
+        RunInterruptedError: ``stop`` was set; the run ended after the step in progress.
+    """
     agents = [a.params() for a in scenario.agents]
-    bar = tqdm(total=scenario.episode.steps, desc=scenario.name, unit="step",
-               disable=not progress, leave=False)  # fmt: skip
+
+    def on_step(t: int, _x: object) -> None:
+        bar.update(1)
+        if stop is not None and stop.is_set():
+            raise RunInterruptedError(t)
+
+    bar = tqdm(
+        total=scenario.episode.steps,
+        desc=scenario.name,
+        unit="step",
+        disable=not progress,
+        leave=False,
+    )
     t0 = time.perf_counter()
     try:
         result = run_episode(
-            scenario.ids, scenario.starts(), scenario.goals(), agents, scenario.obstacles,
-            scenario.limits, scenario.weights, scenario.episode,
-            on_step=lambda t, _x: bar.update(1),
-        )  # fmt: skip
+            scenario.ids,
+            scenario.starts(),
+            scenario.goals(),
+            agents,
+            scenario.obstacles,
+            scenario.limits,
+            scenario.weights,
+            scenario.episode,
+            on_step=on_step,
+        )
     finally:
         bar.close()
-    return result, summarize(scenario, result, mode="in-process", wall_time_s=time.perf_counter() - t0)
+    return result, summarize(
+        scenario, result, mode="in-process", wall_time_s=time.perf_counter() - t0
+    )

@@ -54,21 +54,23 @@ def summarize(
     agents = []
     for i, a in enumerate(scenario.agents):
         reached = bool(result.reached_step[i] >= 0)
-        agents.append({
-            "id": a.id,
-            "group": a.group,
-            "prior": str(a.prior),
-            "beta": a.beta,
-            "num_samples": a.num_samples,
-            "reached_goal": reached,
-            "time_to_goal_s": round(float(result.reached_step[i]) * dt, 6) if reached else None,
-            "collisions": int(m.collision_steps[i]),
-            "min_clearance_m": float(m.min_clearance_m[i]),
-            "final_distance_m": float(m.final_distance_m[i]),
-            "utility": float(J[i]),
-            "mean_ess": float(result.ess[:, i].mean()) if result.steps else None,
-            "positions": result.positions[:, i].tolist(),
-        })  # fmt: skip
+        agents.append(
+            {
+                "id": a.id,
+                "group": a.group,
+                "prior": str(a.prior),
+                "beta": a.beta,
+                "num_samples": a.num_samples,
+                "reached_goal": reached,
+                "time_to_goal_s": round(float(result.reached_step[i]) * dt, 6) if reached else None,
+                "collisions": int(m.collision_steps[i]),
+                "min_clearance_m": float(m.min_clearance_m[i]),
+                "final_distance_m": float(m.final_distance_m[i]),
+                "utility": float(J[i]),
+                "mean_ess": float(result.ess[:, i].mean()) if result.steps else None,
+                "positions": result.positions[:, i].tolist(),
+            }
+        )
     collisions_total = int(m.collision_steps.sum())
     return {
         "scenario": scenario.name,
@@ -102,7 +104,10 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"{a['min_clearance_m']:>9.3f}m {a['utility']:>10.1f}"
         )
     verdict = "SUCCESS" if summary["success"] else "FAILED"
-    lines += ["", f"{verdict}: {sum(a['reached_goal'] for a in summary['agents'])}/"
-              f"{len(summary['agents'])} agents reached their goals, "
-              f"{summary['collisions_total']} collision steps"]  # fmt: skip
+    lines += [
+        "",
+        f"{verdict}: {sum(a['reached_goal'] for a in summary['agents'])}/"
+        f"{len(summary['agents'])} agents reached their goals, "
+        f"{summary['collisions_total']} collision steps",
+    ]
     return "\n".join(lines)

@@ -17,7 +17,7 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 import msgspec
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from agent.planner.dynamics import Limits
 from agent.planner.episode import EpisodeConfig
 from agent.planner.geometry import Obstacles, obstacle_distance
-from agent.planner.ibr import AgentParams
+from agent.planner.ibr import ORDERS, AgentParams
 from agent.planner.utility import UtilityWeights
 from agent.priors.spec import PriorSpec, PriorSpecError, parse_prior_spec
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
@@ -69,7 +69,7 @@ class _Planner(msgspec.Struct, forbid_unknown_fields=True):
     prior: str | dict[str, Any] = "uniform"
     ibr_rounds: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 3
     updates_per_round: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 1
-    order: Literal["sequential", "simultaneous"] = "sequential"
+    order: str = "sequential"
     speed_min_mps: NonNegative = 0.0
     speed_max_mps: Positive = 1.0
     goal_tolerance_m: Positive = 0.3
@@ -177,10 +177,8 @@ class Scenario:
                 raise ScenarioError(f"--seed must be >= 0, got {seed}")
             episode = dataclasses.replace(episode, seed=seed)
         if order is not None:
-            if order not in ("sequential", "simultaneous"):
-                raise ScenarioError(
-                    f"--order must be 'sequential' or 'simultaneous', got {order!r}"
-                )
+            if order not in ORDERS:
+                raise ScenarioError(f"--order must be one of {', '.join(ORDERS)}, got {order!r}")
             episode = dataclasses.replace(episode, order=order)
         if steps is not None:
             if steps < 1:
@@ -261,20 +259,33 @@ def _build(source: str, raw: _File) -> Scenario:
     w, pl = raw.world, raw.planner
     lo, hi = np.array(w.bounds_min), np.array(w.bounds_max)
     if np.any(hi <= lo):
-        raise _fail(source, "world.bounds_max", f"must exceed bounds_min on every axis, got "
-                    f"{_fmt(w.bounds_min)}..{_fmt(w.bounds_max)}")  # fmt: skip
+        raise _fail(
+            source,
+            "world.bounds_max",
+            f"must exceed bounds_min on every axis, got {_fmt(w.bounds_min)}..{_fmt(w.bounds_max)}",
+        )
     for i, b in enumerate(w.boxes):
         if any(b.max[j] <= b.min[j] for j in range(3)):
-            raise _fail(source, f"world.boxes[{i}].max",
-                        f"must exceed min on every axis, got {_fmt(b.min)}..{_fmt(b.max)}")  # fmt: skip
+            raise _fail(
+                source,
+                f"world.boxes[{i}].max",
+                f"must exceed min on every axis, got {_fmt(b.min)}..{_fmt(b.max)}",
+            )
     obstacles = Obstacles(
         spheres=np.array([[*s.center, s.radius] for s in w.spheres]).reshape(-1, 4),
         boxes=np.array([[*b.min, *b.max] for b in w.boxes]).reshape(-1, 6),
         bounds=np.concatenate([lo, hi]),
     )
     if pl.speed_min_mps > pl.speed_max_mps:
-        raise _fail(source, "planner.speed_min_mps",
-                    f"must not exceed speed_max_mps ({pl.speed_max_mps:g}), got {pl.speed_min_mps:g}")  # fmt: skip
+        raise _fail(
+            source,
+            "planner.speed_min_mps",
+            f"must not exceed speed_max_mps ({pl.speed_max_mps:g}), got {pl.speed_min_mps:g}",
+        )
+    if pl.order not in ORDERS:
+        raise _fail(
+            source, "planner.order", f"must be one of {', '.join(ORDERS)}, got {pl.order!r}"
+        )
     try:
         default_prior = parse_prior_spec(pl.prior)
     except PriorSpecError as e:
@@ -289,48 +300,77 @@ def _build(source: str, raw: _File) -> Scenario:
         except InvalidAgentIdError as e:
             raise _fail(source, f"agents[{i}].id", str(e)) from None
         if a.id in seen:
-            raise _fail(source, f"agents[{i}].id", f"duplicate id {a.id!r} (also agents[{seen[a.id]}])")
+            raise _fail(
+                source, f"agents[{i}].id", f"duplicate id {a.id!r} (also agents[{seen[a.id]}])"
+            )
         seen[a.id] = i
         for name in ("start", "goal"):
             p = np.array(getattr(a, name))
             if np.any(p - r < lo) or np.any(p + r > hi):
-                raise _fail(source, f"agents[{i}].{name}",
-                            f"{_fmt(p)} is outside the bounds {_fmt(lo)}..{_fmt(hi)} "
-                            f"(with the drone radius {r:g} m)")  # fmt: skip
+                raise _fail(
+                    source,
+                    f"agents[{i}].{name}",
+                    f"{_fmt(p)} is outside the bounds {_fmt(lo)}..{_fmt(hi)} "
+                    f"(with the drone radius {r:g} m)",
+                )
             if obstacle_distance(p, obstacles) < r:
                 raise _fail(source, f"agents[{i}].{name}", f"{_fmt(p)} is inside an obstacle")
         try:
             prior = default_prior if a.prior is None else parse_prior_spec(a.prior)
         except PriorSpecError as e:
             raise _fail(source, f"agents[{i}].prior", str(e)) from None
-        agents.append(AgentConfig(
-            id=a.id, start=np.array(a.start), goal=np.array(a.goal),
-            beta=pl.beta if a.beta is None else a.beta, prior=prior,
-            num_samples=pl.num_samples if a.num_samples is None else a.num_samples,
-            group=a.group,
-        ))  # fmt: skip
+        agents.append(
+            AgentConfig(
+                id=a.id,
+                start=np.array(a.start),
+                goal=np.array(a.goal),
+                beta=pl.beta if a.beta is None else a.beta,
+                prior=prior,
+                num_samples=pl.num_samples if a.num_samples is None else a.num_samples,
+                group=a.group,
+            )
+        )
     starts = np.array([a.start for a in agents])
     for i in range(len(agents)):
         for j in range(i):
             if np.linalg.norm(starts[i] - starts[j]) < 2 * r:
-                raise _fail(source, f"agents[{i}].start",
-                            f"overlaps agents[{j}].start ({agents[j].id!r})")  # fmt: skip
+                raise _fail(
+                    source, f"agents[{i}].start", f"overlaps agents[{j}].start ({agents[j].id!r})"
+                )
     try:
-        limits = Limits(dt_s=pl.dt_s, speed_min_mps=pl.speed_min_mps, speed_max_mps=pl.speed_max_mps)
+        limits = Limits(
+            dt_s=pl.dt_s, speed_min_mps=pl.speed_min_mps, speed_max_mps=pl.speed_max_mps
+        )
         u = raw.utility
-        weights = UtilityWeights(goal_weight=u.goal_weight, collision_weight=u.collision_weight,
-                                 safety_radius_m=u.safety_radius_m, separation_m=u.separation_m)  # fmt: skip
+        weights = UtilityWeights(
+            goal_weight=u.goal_weight,
+            collision_weight=u.collision_weight,
+            safety_radius_m=u.safety_radius_m,
+            separation_m=u.separation_m,
+        )
     except ValueError as e:
         raise _fail(source, "planner", str(e)) from None
     episode = EpisodeConfig(
-        steps=pl.steps, horizon_steps=pl.horizon_steps, n_ibr=pl.ibr_rounds,
-        n_up=pl.updates_per_round, order=pl.order, goal_tolerance_m=pl.goal_tolerance_m,
-        stop_at_goal=pl.stop_at_goal, seed=pl.seed,
-    )  # fmt: skip
+        steps=pl.steps,
+        horizon_steps=pl.horizon_steps,
+        n_ibr=pl.ibr_rounds,
+        n_up=pl.updates_per_round,
+        order=pl.order,
+        goal_tolerance_m=pl.goal_tolerance_m,
+        stop_at_goal=pl.stop_at_goal,
+        seed=pl.seed,
+    )
     return Scenario(
-        name=raw.name, source=source, description=raw.description, obstacles=obstacles,
-        drone_radius_m=r, limits=limits, weights=weights, episode=episode, agents=tuple(agents),
-    )  # fmt: skip
+        name=raw.name,
+        source=source,
+        description=raw.description,
+        obstacles=obstacles,
+        drone_radius_m=r,
+        limits=limits,
+        weights=weights,
+        episode=episode,
+        agents=tuple(agents),
+    )
 
 
 def parse_scenario(text: str | bytes, source: str = "<scenario>") -> Scenario:

@@ -61,7 +61,9 @@ class TrajectoryMetrics:
     final_distance_m: np.ndarray
 
 
-def evaluate_trajectory(world: World, positions: np.ndarray, goals: np.ndarray) -> TrajectoryMetrics:
+def evaluate_trajectory(
+    world: World, positions: np.ndarray, goals: np.ndarray
+) -> TrajectoryMetrics:
     """Metrics of a (T+1, N, 3) executed trajectory (the start row included) [m]."""
     pos = np.asarray(positions, dtype=np.float64)
     clear = np.array([world.clearances(p) for p in pos])  # (T+1, N)

@@ -88,11 +88,22 @@ def sample_utilities(
     goal = np.ascontiguousarray(p.goal, dtype=np.float64)
     if not prior.closed_loop:
         return open_loop_utilities(
-            np.ascontiguousarray(p.x0, dtype=np.float64), A_bar, dA, goal,
-            obs.spheres, obs.boxes, obs.bounds, peers,
-            lim.dt_s, lim.speed_min_mps, lim.speed_max_mps,
-            w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m,
-        )  # fmt: skip
+            np.ascontiguousarray(p.x0, dtype=np.float64),
+            A_bar,
+            dA,
+            goal,
+            obs.spheres,
+            obs.boxes,
+            obs.bounds,
+            peers,
+            lim.dt_s,
+            lim.speed_min_mps,
+            lim.speed_max_mps,
+            w.goal_weight,
+            w.collision_weight,
+            w.safety_radius_m,
+            w.separation_m,
+        )
     H, _, D = dA.shape
     s = np.tile(np.asarray(p.x0, dtype=np.float64), (D, 1))
     P = np.empty((H, 3, D))
@@ -101,9 +112,17 @@ def sample_utilities(
         s = s + lim.dt_s * clip_speed(a, lim)
         P[k] = s.T
     return positions_utilities(
-        P, goal, obs.spheres, obs.boxes, obs.bounds, peers,
-        w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m,
-    )  # fmt: skip
+        P,
+        goal,
+        obs.spheres,
+        obs.boxes,
+        obs.bounds,
+        peers,
+        w.goal_weight,
+        w.collision_weight,
+        w.safety_radius_m,
+        w.separation_m,
+    )
 
 
 def best_response(

@@ -95,9 +95,18 @@ def run_episode(
     for t in range(T):
         rngs = [agent_rng(config.seed, i, t) for i in ids]
         res = iterated_best_response(
-            x, goals, A, agents, obstacles, limits, weights, rngs,
-            n_ibr=config.n_ibr, n_up=config.n_up, order=config.order,
-        )  # fmt: skip
+            x,
+            goals,
+            A,
+            agents,
+            obstacles,
+            limits,
+            weights,
+            rngs,
+            n_ibr=config.n_ibr,
+            n_up=config.n_up,
+            order=config.order,
+        )
         x = x + limits.dt_s * res.actions[:, 0]
         acts.append(res.actions[:, 0].copy())
         ess.append([r.ess for r in res.last])

@@ -29,9 +29,7 @@ class Obstacles:
 
     spheres: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    bounds: np.ndarray = field(
-        default_factory=lambda: np.array([-1e3, -1e3, -1e3, 1e3, 1e3, 1e3])
-    )
+    bounds: np.ndarray = field(default_factory=lambda: np.array([-1e3, -1e3, -1e3, 1e3, 1e3, 1e3]))
 
     def __post_init__(self) -> None:
         spheres = np.asarray(self.spheres, dtype=np.float64).reshape(-1, 4)

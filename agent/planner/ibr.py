@@ -93,7 +93,9 @@ def iterated_best_response(
     """
     N = len(agents)
     if not (states.shape[0] == goals.shape[0] == A_bars.shape[0] == len(rngs) == N):
-        raise ValueError("iterated_best_response: states, goals, A_bars, agents and rngs differ in N")
+        raise ValueError(
+            "iterated_best_response: states, goals, A_bars, agents and rngs differ in N"
+        )
     if n_ibr < 1 or n_up < 1:
         raise ValueError(f"iterated_best_response: need n_ibr, n_up >= 1, got {n_ibr}, {n_up}")
     if order not in ORDERS:
@@ -109,9 +111,13 @@ def iterated_best_response(
         seen = positions if order == "sequential" else positions.copy()
         for i, ag in enumerate(agents):
             problem = AgentProblem(
-                x0=states[i], goal=goals[i], obstacles=obstacles, limits=limits,
-                weights=weights, peers=peers_of(seen, i) if N > 1 else np.zeros((0, H, 3)),
-            )  # fmt: skip
+                x0=states[i],
+                goal=goals[i],
+                obstacles=obstacles,
+                limits=limits,
+                weights=weights,
+                peers=peers_of(seen, i) if N > 1 else np.zeros((0, H, 3)),
+            )
             for _ in range(n_up):
                 res = best_response(A[i], problem, ag.prior, ag.beta, ag.num_samples, rngs[i])
                 A[i] = res.A_bar

@@ -174,9 +174,7 @@ def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc
     hx, hy, hz = bounds[3] - rs, bounds[4] - rs, bounds[5] - rs
     if x_lo < lx or x_hi > hx or y_lo < ly or y_hi > hy or z_lo < lz or z_hi > hz:
         for d in range(D):
-            if (
-                px[d] < lx or px[d] > hx or py[d] < ly or py[d] > hy or pz[d] < lz or pz[d] > hz
-            ):
+            if px[d] < lx or px[d] > hx or py[d] < ly or py[d] > hy or pz[d] < lz or pz[d] > hz:
                 U[d] -= wc
     S2 = sep * sep
     inv_s = wc / S2

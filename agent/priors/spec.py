@@ -59,7 +59,9 @@ class PriorSpec:
             raise PriorSpecError(f"prior spec '{self}': {e}") from e
 
     def __str__(self) -> str:
-        return self.kind + (":" + ",".join(f"{k}={v:g}" for k, v in self.params) if self.params else "")
+        return self.kind + (
+            ":" + ",".join(f"{k}={v:g}" for k, v in self.params) if self.params else ""
+        )
 
 
 def _number(spec: str, name: str, value: Any) -> float:
@@ -88,10 +90,14 @@ def _from_parts(text: str, kind: str, raw: Mapping[str, Any]) -> PriorSpec:
             f"prior spec '{text}': unknown parameter '{unknown[0]}' for {kind}, "
             f"expected any of {sorted(allowed)}"
         )
-    params = {name: _number(text, name, raw.get(name, default)) for name, default in allowed.items()}
-    spec = PriorSpec(kind, tuple(params.items()))
-    spec.build()  # validates values (e.g. sigma > 0) with the prior's own message
-    return spec
+    params = {
+        name: _number(text, name, raw.get(name, default)) for name, default in allowed.items()
+    }
+    try:  # the prior's constructor checks the values (sigma > 0, ...) with its own message
+        _KINDS[kind].build(**params)
+    except ValueError as e:
+        raise PriorSpecError(f"prior spec '{text}': {e}") from None
+    return PriorSpec(kind, tuple(params.items()))
 
 
 def parse_prior_spec(spec: str | Mapping[str, Any]) -> PriorSpec:
@@ -105,7 +111,7 @@ def parse_prior_spec(spec: str | Mapping[str, Any]) -> PriorSpec:
     if not isinstance(spec, str):
         raise PriorSpecError(f"prior spec must be a string or a table, got {spec!r}")
     text = spec.strip()
-    kind, _, rest = text.partition(":")
+    kind, colon, rest = text.partition(":")
     raw: dict[str, str] = {}
     if rest.strip():
         for part in rest.split(","):
@@ -117,7 +123,7 @@ def parse_prior_spec(spec: str | Mapping[str, Any]) -> PriorSpec:
             if name.strip() in raw:
                 raise PriorSpecError(f"prior spec '{text}': '{name.strip()}' given twice")
             raw[name.strip()] = value.strip()
-    elif rest or not kind.strip():
+    elif colon or not kind.strip():
         raise PriorSpecError(f"prior spec '{text}': expected KIND[:NAME=VALUE,...]")
     return _from_parts(text, kind.strip(), raw)
 

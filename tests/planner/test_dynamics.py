@@ -18,7 +18,9 @@ def test_single_integrator_rollout():
     np.testing.assert_allclose(p, [[1.5, 0, 0], [1.5, 1.0, 0]])
 
 
-@pytest.mark.parametrize("kw", [{"dt_s": 0}, {"speed_min_mps": -1}, {"speed_min_mps": 2, "speed_max_mps": 1}])
+@pytest.mark.parametrize(
+    "kw", [{"dt_s": 0}, {"speed_min_mps": -1}, {"speed_min_mps": 2, "speed_max_mps": 1}]
+)
 def test_bad_limits_are_refused(kw):
     with pytest.raises(ValueError, match="Limits"):
         Limits(**kw)

@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import pytest
 
@@ -36,7 +38,7 @@ def test_utility_improves_over_updates_on_a_toy_problem(prior):
     # An early mean may average samples that pass the sphere on both sides (and so hit it);
     # the updates then settle: the last ones only improve, up to sampling noise.
     tail = history[-6:]
-    assert all(b > a - 30 for a, b in zip(tail, tail[1:], strict=False)), history
+    assert all(b > a - 30 for a, b in itertools.pairwise(tail)), history
     _, pos = plan_rollout(problem.x0, A, prior, problem.goal, LIMITS)
     # The detour round the sphere is longer than the 4 m the horizon can fly, so the plan ends
     # short of the goal, but past the sphere's centre and clear of it.
@@ -48,11 +50,15 @@ def test_utility_improves_over_updates_on_a_toy_problem(prior):
 def test_same_seed_gives_the_same_plan():
     problem = open_problem()
     runs = [
-        best_response(np.zeros((20, 3)), problem, UniformPrior(), 0.1, 200, agent_rng(5, "cf1", 3)).A_bar
+        best_response(
+            np.zeros((20, 3)), problem, UniformPrior(), 0.1, 200, agent_rng(5, "cf1", 3)
+        ).A_bar
         for _ in range(2)
     ]
     np.testing.assert_array_equal(runs[0], runs[1])
-    other = best_response(np.zeros((20, 3)), problem, UniformPrior(), 0.1, 200, agent_rng(5, "cf2", 3))
+    other = best_response(
+        np.zeros((20, 3)), problem, UniformPrior(), 0.1, 200, agent_rng(5, "cf2", 3)
+    )
     assert not np.array_equal(runs[0], other.A_bar)
 
 
@@ -110,8 +116,19 @@ def test_sequential_round_sees_earlier_agents_updates():
     out = {}
     for order in ("sequential", "simultaneous"):
         rngs = [agent_rng(0, "a", 0), agent_rng(0, "b", 0)]
-        out[order] = iterated_best_response(states, goals, np.zeros((2, 20, 3)), agents, OPEN,
-                                            LIMITS, WEIGHTS, rngs, n_ibr=1, n_up=1, order=order)
+        out[order] = iterated_best_response(
+            states,
+            goals,
+            np.zeros((2, 20, 3)),
+            agents,
+            OPEN,
+            LIMITS,
+            WEIGHTS,
+            rngs,
+            n_ibr=1,
+            n_up=1,
+            order=order,
+        )
     np.testing.assert_array_equal(out["sequential"].A_bars[0], out["simultaneous"].A_bars[0])
     assert not np.array_equal(out["sequential"].A_bars[1], out["simultaneous"].A_bars[1])
 
@@ -119,8 +136,16 @@ def test_sequential_round_sees_earlier_agents_updates():
 def test_episode_shifts_the_plan_and_stops_at_the_goal():
     agents = [AgentParams(0.1, UniformPrior(), 200)]
     cfg = EpisodeConfig(steps=80, n_ibr=1, n_up=2, seed=0, goal_tolerance_m=0.3)
-    res = run_episode(["cf1"], np.array([[1.0, 1.0, 1.0]]), np.array([[4.0, 1.0, 1.0]]),
-                      agents, OPEN, LIMITS, WEIGHTS, cfg)
+    res = run_episode(
+        ["cf1"],
+        np.array([[1.0, 1.0, 1.0]]),
+        np.array([[4.0, 1.0, 1.0]]),
+        agents,
+        OPEN,
+        LIMITS,
+        WEIGHTS,
+        cfg,
+    )
     assert 15 <= res.steps < 80  # 3 m at <= 1 m/s takes at least 15 steps of 0.2 s
     assert res.reached_step[0] == res.steps
     assert res.positions.shape == (res.steps + 1, 1, 3)
@@ -132,6 +157,14 @@ def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match="D must be"):
         best_response(np.zeros((20, 3)), problem, UniformPrior(), 0.1, 0, np.random.default_rng())
     with pytest.raises(ValueError, match="order"):
-        iterated_best_response(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 20, 3)),
-                               [AgentParams(0.1, UniformPrior(), 10)], OPEN, LIMITS, WEIGHTS,
-                               [np.random.default_rng()], order="random")
+        iterated_best_response(
+            np.zeros((1, 3)),
+            np.ones((1, 3)),
+            np.zeros((1, 20, 3)),
+            [AgentParams(0.1, UniformPrior(), 10)],
+            OPEN,
+            LIMITS,
+            WEIGHTS,
+            [np.random.default_rng()],
+            order="random",
+        )

@@ -14,13 +14,26 @@ def random_problem(rng, n_spheres=20, n_boxes=4, n_peers=4, H=20):
     lo = rng.uniform(0, 8, (n_boxes, 3))
     boxes = np.c_[lo, lo + rng.uniform(0.2, 2.0, (n_boxes, 3))]
     obstacles = Obstacles(spheres=spheres, boxes=boxes, bounds=[0, 0, 0, 10, 10, 4])
-    limits = Limits(dt_s=rng.uniform(0.1, 0.3), speed_min_mps=rng.choice([0.0, 0.2]),
-                    speed_max_mps=rng.uniform(0.5, 2.0))
-    weights = UtilityWeights(goal_weight=rng.uniform(1, 20), collision_weight=rng.uniform(10, 500),
-                             safety_radius_m=rng.uniform(0.1, 0.5), separation_m=rng.uniform(0.2, 1.0))
+    limits = Limits(
+        dt_s=rng.uniform(0.1, 0.3),
+        speed_min_mps=rng.choice([0.0, 0.2]),
+        speed_max_mps=rng.uniform(0.5, 2.0),
+    )
+    weights = UtilityWeights(
+        goal_weight=rng.uniform(1, 20),
+        collision_weight=rng.uniform(10, 500),
+        safety_radius_m=rng.uniform(0.1, 0.5),
+        separation_m=rng.uniform(0.2, 1.0),
+    )
     peers = rng.uniform(0, 10, (n_peers, H, 3)) if n_peers else np.zeros((0, H, 3))
-    return AgentProblem(x0=rng.uniform(1, 9, 3), goal=rng.uniform(1, 9, 3), obstacles=obstacles,
-                        limits=limits, weights=weights, peers=peers)
+    return AgentProblem(
+        x0=rng.uniform(1, 9, 3),
+        goal=rng.uniform(1, 9, 3),
+        obstacles=obstacles,
+        limits=limits,
+        weights=weights,
+        peers=peers,
+    )
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -33,7 +46,9 @@ def test_open_loop_kernel_matches_numpy(seed, n_peers):
     dA = UniformPrior(half_width_mps=1.5).perturbations(rng, D, H)
     U = sample_utilities(A_bar, dA, problem, UniformPrior())
     positions = rollout(problem.x0, A_bar[None] + dA.transpose(2, 0, 1), problem.limits)
-    U_ref = trajectory_utility(positions, problem.goal, problem.obstacles, problem.weights, problem.peers)
+    U_ref = trajectory_utility(
+        positions, problem.goal, problem.obstacles, problem.weights, problem.peers
+    )
     np.testing.assert_allclose(U, U_ref, rtol=1e-10, atol=1e-8)
     # The inputs reach every cost term, so the comparison is not vacuous.
     assert (U_ref < -problem.weights.goal_weight * 50).any()
@@ -41,8 +56,13 @@ def test_open_loop_kernel_matches_numpy(seed, n_peers):
 
 def test_kernel_covers_points_inside_boxes_and_outside_bounds():
     obstacles = Obstacles(boxes=[[2, 2, 0, 3, 3, 4]], bounds=[0, 0, 0, 10, 10, 4])
-    problem = AgentProblem(x0=np.array([1.0, 2.5, 1.0]), goal=np.array([9.0, 2.5, 1.0]),
-                           obstacles=obstacles, limits=Limits(), weights=UtilityWeights())
+    problem = AgentProblem(
+        x0=np.array([1.0, 2.5, 1.0]),
+        goal=np.array([9.0, 2.5, 1.0]),
+        obstacles=obstacles,
+        limits=Limits(),
+        weights=UtilityWeights(),
+    )
     H, D = 30, 64
     A_bar = np.tile([1.0, 0.0, 0.0], (H, 1))  # straight through the box and out of the world
     dA = np.zeros((H, 3, D))
@@ -74,8 +94,9 @@ def test_closed_loop_kernel_matches_numpy(seed):
             a = prior.act(s[None], problem.goal)[0] + A_bar[k] + dA[k, :, d]
             s = s + problem.limits.dt_s * clip_speed(a, problem.limits)
             traj.append(s)
-        U_ref[d] = trajectory_utility(np.array(traj), problem.goal, problem.obstacles,
-                                      problem.weights, problem.peers)
+        U_ref[d] = trajectory_utility(
+            np.array(traj), problem.goal, problem.obstacles, problem.weights, problem.peers
+        )
     np.testing.assert_allclose(U, U_ref, rtol=1e-10, atol=1e-8)
 
 

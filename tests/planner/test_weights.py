@@ -52,7 +52,9 @@ def test_large_beta_approaches_the_best_sample():
 def test_ess_falls_as_beta_rises():
     problem = open_problem()
     ess = [
-        best_response(np.zeros((20, 3)), problem, UniformPrior(), b, 200, np.random.default_rng(0)).ess
+        best_response(
+            np.zeros((20, 3)), problem, UniformPrior(), b, 200, np.random.default_rng(0)
+        ).ess
         for b in (0.0, 0.03, 0.1, 1.0)
     ]
     assert ess == sorted(ess, reverse=True)

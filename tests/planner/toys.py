@@ -13,8 +13,12 @@ WEIGHTS = UtilityWeights()
 def open_problem(x0=(1.0, 1.0, 1.0), goal=(5.0, 1.0, 1.0), peers=None, obstacles=OPEN):
     kw = {} if peers is None else {"peers": np.ascontiguousarray(peers, dtype=float)}
     return AgentProblem(
-        x0=np.array(x0, float), goal=np.array(goal, float), obstacles=obstacles,
-        limits=LIMITS, weights=WEIGHTS, **kw,
+        x0=np.array(x0, float),
+        goal=np.array(goal, float),
+        obstacles=obstacles,
+        limits=LIMITS,
+        weights=WEIGHTS,
+        **kw,
     )
 
 
