@@ -18,6 +18,7 @@ import numpy as np
 
 from agent.planner.dynamics import Limits, clip_speed
 from agent.planner.geometry import Obstacles
+from agent.planner.mlp_rollout import mlp_closed_loop_utilities
 from agent.planner.utility import (
     NO_PEERS,
     UtilityWeights,
@@ -103,6 +104,16 @@ def sample_utilities(
             w.collision_weight,
             w.safety_radius_m,
             w.separation_m,
+        )
+    mlp = getattr(prior, "compiled_mlp", None)
+    if mlp is not None:  # an MLP policy: the fused kernel runs it inside the rollout
+        Wp, c1 = prior.folded_first_layer(goal)
+        return mlp_closed_loop_utilities(
+            np.ascontiguousarray(p.x0, dtype=np.float64), A_bar, dA, goal,
+            Wp, c1, mlp.W2, mlp.b2, mlp.W3, mlp.b3, mlp.relu, np.float32(min(mlp.clip_mps, 3e38)),
+            obs.spheres, obs.boxes, obs.bounds, peers,
+            lim.dt_s, lim.speed_min_mps, lim.speed_max_mps,
+            w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m,
         )
     H, _, D = dA.shape
     s = np.tile(np.asarray(p.x0, dtype=np.float64), (D, 1))

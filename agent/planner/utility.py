@@ -116,7 +116,7 @@ def trajectory_utility(
 # straight SIMD loop; time is the outer loop, as in the paper's rollout.
 
 
-@nb.njit(cache=True, fastmath=True, inline="always")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep):
     D = px.shape[0]
     gx, gy, gz = goal[0], goal[1], goal[2]
@@ -194,7 +194,7 @@ def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc
                 U[d] -= wc + (S2 - d2) * inv_s
 
 
-@nb.njit(cache=True, fastmath=True)
+@nb.njit(cache=True, fastmath=True, error_model="numpy")
 def open_loop_utilities(
     x0, A_bar, dA, goal, spheres, boxes, bounds, peers, dt, vmin, vmax, wg, wc, rs, sep
 ):
@@ -232,7 +232,7 @@ def open_loop_utilities(
     return U
 
 
-@nb.njit(cache=True, fastmath=True)
+@nb.njit(cache=True, fastmath=True, error_model="numpy")
 def positions_utilities(P, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep):
     """Utilities of given rollouts (closed-loop priors roll out outside the kernel).
 

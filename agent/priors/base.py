@@ -15,8 +15,9 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-import numba as nb
 import numpy as np
+
+from agent.priors import sampling
 
 
 class Prior(ABC):
@@ -40,7 +41,7 @@ class Prior(ABC):
 
     @abstractmethod
     def _base_perturbations(self, rng: np.random.Generator, D: int, H: int) -> np.ndarray:
-        """(H, 3, D) perturbations before exploration noise."""
+        """(H, 3, D) float64 C-contiguous perturbations before exploration noise (a new array)."""
 
     def perturbations(self, rng: np.random.Generator, D: int, H: int) -> np.ndarray:
         """Draw the perturbations dA for D samples over H steps.
@@ -50,8 +51,8 @@ class Prior(ABC):
         """
         dA = self._base_perturbations(rng, D, H)
         if self.eps_mps > 0:
-            dA = dA + rng.normal(0.0, self.eps_mps, size=(H, 3, D))
-        return np.ascontiguousarray(dA, dtype=np.float64)
+            dA += sampling.normal(rng, self.eps_mps, (H, 3, D))
+        return dA
 
     def act(self, states: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Closed-loop action pi(s, g) for a batch of states.
@@ -72,35 +73,6 @@ def _fmt(x: float) -> str:
     return f"{x:g}"
 
 
-@nb.njit(cache=True)
-def _uniform_from_bits(raw, half_width, out):
-    # Each 64-bit word gives two 32-bit uniforms: 2**-32 resolution is far below any speed
-    # that matters, and drawing half as many words halves the cost of the hot path's RNG.
-    o = out.reshape(-1)
-    scale = 2.0 * half_width / 4294967296.0
-    lo_mask = np.uint64(0xFFFFFFFF)
-    shift = np.uint64(32)
-    for i in range(raw.shape[0]):
-        r = raw[i]
-        o[2 * i] = (r >> shift) * scale - half_width
-        o[2 * i + 1] = (r & lo_mask) * scale - half_width
-    return out
-
-
-def uniform_perturbations(
-    rng: np.random.Generator, half_width: float, shape: tuple[int, ...]
-) -> np.ndarray:
-    """Uniform draws in [-half_width, half_width) of the given shape, from ``rng``'s raw bits."""
-    out = np.empty(shape)
-    n = out.size
-    raw = rng.bit_generator.random_raw((n + 1) // 2)
-    if n % 2:
-        _uniform_from_bits(raw[:-1], half_width, out.reshape(-1)[:-1])
-        out.reshape(-1)[-1] = (int(raw[-1]) >> 32) * (2.0 * half_width / 4294967296.0) - half_width
-        return out
-    return _uniform_from_bits(raw, half_width, out)
-
-
 class UniformPrior(Prior):
     """Uniform-BR's prior: each component of dA uniform in [-half_width, half_width] m/s."""
 
@@ -115,7 +87,7 @@ class UniformPrior(Prior):
         return f"uniform:half_width={_fmt(self.half_width_mps)},eps={_fmt(self.eps_mps)}"
 
     def _base_perturbations(self, rng: np.random.Generator, D: int, H: int) -> np.ndarray:
-        return uniform_perturbations(rng, self.half_width_mps, (H, 3, D))
+        return sampling.uniform(rng, self.half_width_mps, (H, 3, D))
 
 
 class GaussianPrior(Prior):
@@ -132,4 +104,4 @@ class GaussianPrior(Prior):
         return f"gaussian:sigma={_fmt(self.sigma_mps)},eps={_fmt(self.eps_mps)}"
 
     def _base_perturbations(self, rng: np.random.Generator, D: int, H: int) -> np.ndarray:
-        return rng.normal(0.0, self.sigma_mps, size=(H, 3, D))
+        return sampling.normal(rng, self.sigma_mps, (H, 3, D))

@@ -7,9 +7,12 @@ Kinds and their parameters (speeds in m/s):
 
     uniform   half_width=1.0  eps=0
     gaussian  sigma=0.5       eps=0
+    informed  model=<shipped> sigma=0.5
 
-``eps`` is the spread (standard deviation) of the exploration noise epsilon added on top of any
-prior. In a TOML scenario the same spec may be written as a table:
+``eps`` is the spread (standard deviation) of the exploration noise epsilon added on top of an
+uninformed prior; for ``informed``, ``sigma`` is that spread (the paper's sigma). ``model`` is a
+path to an ONNX policy (relative paths are taken from the working directory); without it the
+shipped model is used. In a TOML scenario the same spec may be written as a table:
 ``prior = { kind = "gaussian", sigma = 0.5 }``.
 """
 
@@ -28,8 +31,14 @@ class PriorSpecError(ValueError):
 
 @dataclass(frozen=True)
 class _Kind:
-    params: Mapping[str, float]  # name -> default
+    params: Mapping[str, float | str | None]  # name -> default; a str/None default takes text
     build: Callable[..., Prior]
+
+
+def _informed(model: str | None, sigma: float) -> Prior:
+    from agent.priors.informed import InformedPrior  # loads onnxruntime only when asked for
+
+    return InformedPrior(model=model, sigma_mps=sigma)
 
 
 _KINDS: dict[str, _Kind] = {
@@ -41,6 +50,7 @@ _KINDS: dict[str, _Kind] = {
         {"sigma": 0.5, "eps": 0.0},
         lambda sigma, eps: GaussianPrior(sigma_mps=sigma, eps_mps=eps),
     ),
+    "informed": _Kind({"model": None, "sigma": 0.5}, _informed),
 }
 
 
@@ -49,7 +59,7 @@ class PriorSpec:
     """A parsed prior spec: its kind and every parameter, defaults filled in."""
 
     kind: str
-    params: tuple[tuple[str, float], ...]
+    params: tuple[tuple[str, float | str | None], ...]
 
     def build(self) -> Prior:
         """Construct the prior this spec describes."""

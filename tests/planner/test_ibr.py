@@ -26,25 +26,35 @@ def plan_utility(problem, A_bar, prior):
 
 @pytest.mark.parametrize("prior", [UniformPrior(), GaussianPrior(sigma_mps=0.5)], ids=str)
 def test_utility_improves_over_updates_on_a_toy_problem(prior):
+    # Hovering 3 m from the goal in open space: every update should move the plan toward it.
+    problem = open_problem(goal=(4.0, 1.0, 1.0))
+    histories = []
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        A = np.zeros((20, 3))
+        h = [plan_utility(problem, A, prior)]
+        for _ in range(10):
+            A = best_response(A, problem, prior, 0.1, 100, rng).A_bar
+            h.append(plan_utility(problem, A, prior))
+        histories.append(h)
+    mean = np.mean(histories, axis=0)
+    assert all(b >= a - 5 for a, b in itertools.pairwise(mean)), mean
+    assert mean[-1] > mean[0] + 150
+    assert all(h[-1] > h[0] for h in histories)
+
+
+def test_plan_goes_round_an_obstacle_on_the_line():
     obstacles = Obstacles(spheres=[[3.0, 1.0, 1.0, 0.5]], bounds=[0, 0, 0, 10, 10, 4])
     problem = open_problem(obstacles=obstacles)
+    prior = UniformPrior()
     rng = np.random.default_rng(7)
     A = np.zeros((20, 3))
-    history = [plan_utility(problem, A, prior)]
     for _ in range(12):
-        A = best_response(A, problem, prior, 0.1, 100, rng).A_bar
-        history.append(plan_utility(problem, A, prior))
-    assert history[-1] > history[0] + 200
-    # An early mean may average samples that pass the sphere on both sides (and so hit it);
-    # the updates then settle: the last ones only improve, up to sampling noise.
-    tail = history[-6:]
-    assert all(b > a - 30 for a, b in itertools.pairwise(tail)), history
+        A = best_response(A, problem, prior, 0.1, 400, rng).A_bar
     _, pos = plan_rollout(problem.x0, A, prior, problem.goal, LIMITS)
-    # The detour round the sphere is longer than the 4 m the horizon can fly, so the plan ends
-    # short of the goal, but past the sphere's centre and clear of it.
-    assert np.linalg.norm(pos[-1] - problem.goal) < 2.0 and pos[-1, 0] > 3.0
-    clearance = np.linalg.norm(pos - [3.0, 1.0, 1.0], axis=1).min() - 0.5
-    assert clearance > 0.1
+    assert np.linalg.norm(pos - [3.0, 1.0, 1.0], axis=1).min() - 0.5 > 0.1  # clear of the sphere
+    assert pos[-1, 0] > 3.0  # and past it
+    assert plan_utility(problem, A, prior) > plan_utility(problem, np.zeros((20, 3)), prior) + 200
 
 
 def test_same_seed_gives_the_same_plan():

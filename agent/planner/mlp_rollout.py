@@ -1,0 +1,169 @@
+"""Compiled closed-loop rollouts for priors whose policy is a two-hidden-layer MLP.
+
+Algorithm 1 (lines 11-12) asks the policy for an action at every step of every sample. Calling
+onnxruntime once per step costs about 1.4 ms per update at D=400, H=20; this kernel runs the
+same MLP inside the rollout, fused with the dynamics and the step costs. onnxruntime stays the
+reference executor for any model; `agent.priors.informed` extracts the weights only from graphs
+of exactly this shape, and the tests check that both executors agree.
+
+The policy's observation is ``[p, g, g - p]`` (`agent.priors.layout`), so its first layer is
+``p @ (W1[0:3] - W1[6:9]) + g @ (W1[3:6] + W1[6:9]) + b1``: the goal part is the same for every
+sample and is computed once per update, leaving a 3 -> hidden layer per sample and step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from agent.planner.utility import _add_step_cost
+
+# Rational approximation of tanh on float32 (max abs error 4e-7 against float64 tanh): unlike
+# libm's tanhf it vectorises, and tanh is most of the MLP's non-matmul cost.
+_TANH_CLAMP = np.float32(7.90531110763549805)
+_A = [np.float32(c) for c in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05,
+                              5.12229709037114e-08, -8.60467152213735e-11, 2.00018790482477e-13,
+                              -2.76076847742355e-16)]  # fmt: skip
+_B = [np.float32(c) for c in (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04,
+                              1.19825839466702e-06)]  # fmt: skip
+A1, A3, A5, A7, A9, A11, A13 = _A
+B0, B2, B4, B6 = _B
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def fast_tanh(x):
+    x = min(max(x, -_TANH_CLAMP), _TANH_CLAMP)
+    x2 = x * x
+    p = A13
+    p = p * x2 + A11
+    p = p * x2 + A9
+    p = p * x2 + A7
+    p = p * x2 + A5
+    p = p * x2 + A3
+    p = p * x2 + A1
+    q = B6
+    q = q * x2 + B4
+    q = q * x2 + B2
+    q = q * x2 + B0
+    return x * p / q
+
+
+@dataclass(frozen=True)
+class MLPWeights:
+    """A policy ``obs (9) -> h1 -> h2 -> action (3)``, weights stored as ``x @ W + b``.
+
+    Attributes:
+        W1: (9, n1) float32. b1: (n1,). W2: (n1, n2). b2: (n2,). W3: (n2, 3). b3: (3,).
+        relu: hidden activation is ReLU if True, tanh otherwise.
+        clip_mps: the output is clipped to ``[-clip_mps, clip_mps]`` per component (inf: none).
+    """
+
+    W1: np.ndarray
+    b1: np.ndarray
+    W2: np.ndarray
+    b2: np.ndarray
+    W3: np.ndarray
+    b3: np.ndarray
+    relu: bool = False
+    clip_mps: float = np.inf
+
+    def __post_init__(self) -> None:
+        for name in ("W1", "b1", "W2", "b2", "W3", "b3"):
+            object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float32))
+        n1, n2 = self.W1.shape[1], self.W2.shape[1]
+        shapes = {"W1": (9, n1), "b1": (n1,), "W2": (n1, n2), "b2": (n2,), "W3": (n2, 3), "b3": (3,)}
+        for name, shape in shapes.items():
+            if getattr(self, name).shape != shape:
+                raise ValueError(f"MLPWeights: {name} has shape {getattr(self, name).shape}, expected {shape}")
+
+    def first_layer(self, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(3, n1) weights on p and (n1,) offset for ``goal``: the folded first layer."""
+        W1 = self.W1.astype(np.float64)
+        Wp = W1[0:3] - W1[6:9]
+        c = np.asarray(goal, dtype=np.float64) @ (W1[3:6] + W1[6:9]) + self.b1
+        return np.ascontiguousarray(Wp, dtype=np.float32), np.ascontiguousarray(c, dtype=np.float32)
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy")
+def _hidden(px, py, pz, Wp, c1, W2, b2, relu, h1, h2):
+    D = px.shape[0]
+    n1 = Wp.shape[1]
+    for d in range(D):
+        x, y, z = np.float32(px[d]), np.float32(py[d]), np.float32(pz[d])
+        for j in range(n1):
+            v = c1[j] + x * Wp[0, j] + y * Wp[1, j] + z * Wp[2, j]
+            h1[d, j] = max(v, np.float32(0.0)) if relu else fast_tanh(v)
+    np.dot(h1, W2, h2)
+    n2 = W2.shape[1]
+    for d in range(D):
+        for j in range(n2):
+            v = h2[d, j] + b2[j]
+            h2[d, j] = max(v, np.float32(0.0)) if relu else fast_tanh(v)
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy")
+def mlp_policy_actions(P, Wp, c1, W2, b2, W3, b3, relu, clip):
+    """Policy actions for positions P (N, 3) float64 [m]; returns (N, 3) float64 [m/s]."""
+    N = P.shape[0]
+    h1 = np.empty((N, Wp.shape[1]), np.float32)
+    h2 = np.empty((N, W2.shape[1]), np.float32)
+    _hidden(P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy(), Wp, c1, W2, b2, relu, h1, h2)
+    out = np.empty((N, 3))
+    for d in range(N):
+        for c in range(3):
+            v = b3[c]
+            for j in range(W3.shape[0]):
+                v += h2[d, j] * W3[j, c]
+            out[d, c] = min(max(v, -clip), clip)
+    return out
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy")
+def mlp_closed_loop_utilities(
+    x0, A_bar, dA, goal, Wp, c1, W2, b2, W3, b3, relu, clip,
+    spheres, boxes, bounds, peers, dt, vmin, vmax, wg, wc, rs, sep,
+):  # fmt: skip
+    """Utilities of D closed-loop rollouts ``a = pi(s) + A_bar + dA`` (Algorithm 1, l.8-16).
+
+    Args:
+        x0: (3,) start [m]. A_bar: (H, 3) residual mean [m/s]. dA: (H, 3, D) perturbations.
+        Wp, c1: the folded first layer for this goal (`MLPWeights.first_layer`).
+
+    Returns:
+        (D,) float64 utilities.
+    """
+    H = A_bar.shape[0]
+    D = dA.shape[2]
+    n2 = W2.shape[1]
+    px = np.full(D, x0[0])
+    py = np.full(D, x0[1])
+    pz = np.full(D, x0[2])
+    U = np.zeros(D)
+    h1 = np.empty((D, Wp.shape[1]), np.float32)
+    h2 = np.empty((D, n2), np.float32)
+    for k in range(H):
+        _hidden(px, py, pz, Wp, c1, W2, b2, relu, h1, h2)
+        mx, my, mz = A_bar[k, 0], A_bar[k, 1], A_bar[k, 2]
+        for d in range(D):
+            vx, vy, vz = b3[0], b3[1], b3[2]
+            for j in range(n2):
+                h = h2[d, j]
+                vx += h * W3[j, 0]
+                vy += h * W3[j, 1]
+                vz += h * W3[j, 2]
+            ax = min(max(vx, -clip), clip) + mx + dA[k, 0, d]
+            ay = min(max(vy, -clip), clip) + my + dA[k, 1, d]
+            az = min(max(vz, -clip), clip) + mz + dA[k, 2, d]
+            n2_ = ax * ax + ay * ay + az * az
+            s = dt
+            if n2_ > vmax * vmax:
+                s = dt * vmax / np.sqrt(n2_)
+            elif n2_ < vmin * vmin and n2_ > 0.0:
+                s = dt * vmin / np.sqrt(n2_)
+            px[d] += s * ax
+            py[d] += s * ay
+            pz[d] += s * az
+        _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep)
+    return U

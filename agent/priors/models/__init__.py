@@ -1,0 +1,1 @@
+"""Shipped ONNX policies (package data). See docs/informed-prior.md for how each was made."""
