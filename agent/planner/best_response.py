@@ -13,6 +13,7 @@ counted twice across best-response iterations: ``A_bar`` never absorbs ``pi``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -73,6 +74,43 @@ def _mean_bound(prior: Prior, limits: Limits) -> float:
     return limits.speed_max_mps * (2.0 if prior.closed_loop else 1.0)
 
 
+def _closed_loop_positions(
+    A_bar: np.ndarray, dA: np.ndarray, problem: AgentProblem, prior: Prior
+) -> tuple[np.ndarray, np.ndarray]:
+    """Roll out the closed loop step by step with `Prior.act`.
+
+    Returns:
+        ``(P, Pi)``: (H, 3, D) positions reached and (H, 3, D) the policy's actions [m/s].
+    """
+    H, _, D = dA.shape
+    lim = problem.limits
+    s = np.tile(np.asarray(problem.x0, dtype=np.float64), (D, 1))
+    P = np.empty((H, 3, D))
+    Pi = np.empty((H, 3, D))
+    for k in range(H):  # closed loop: the prior sees the sampled state (l.11)
+        pi = prior.act(s, problem.goal)
+        s = s + lim.dt_s * clip_speed(pi + A_bar[k] + dA[k].T, lim)
+        P[k] = s.T
+        Pi[k] = pi.T
+    return P, Pi
+
+
+def _utilities_of_positions(P: np.ndarray, problem: AgentProblem) -> np.ndarray:
+    w, obs = problem.weights, problem.obstacles
+    return positions_utilities(
+        np.ascontiguousarray(P),
+        np.ascontiguousarray(problem.goal, dtype=np.float64),
+        obs.spheres,
+        obs.boxes,
+        obs.bounds,
+        np.ascontiguousarray(problem.peers, dtype=np.float64),
+        w.goal_weight,
+        w.collision_weight,
+        w.safety_radius_m,
+        w.separation_m,
+    )
+
+
 def sample_utilities(
     A_bar: np.ndarray, dA: np.ndarray, problem: AgentProblem, prior: Prior
 ) -> np.ndarray:
@@ -87,9 +125,10 @@ def sample_utilities(
     p, lim, w, obs = problem, problem.limits, problem.weights, problem.obstacles
     peers = np.ascontiguousarray(p.peers, dtype=np.float64)
     goal = np.ascontiguousarray(p.goal, dtype=np.float64)
+    x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
     if not prior.closed_loop:
         return open_loop_utilities(
-            np.ascontiguousarray(p.x0, dtype=np.float64),
+            x0,
             A_bar,
             dA,
             goal,
@@ -109,31 +148,35 @@ def sample_utilities(
     if mlp is not None:  # an MLP policy: the fused kernel runs it inside the rollout
         Wp, c1 = prior.folded_first_layer(goal)
         return mlp_closed_loop_utilities(
-            np.ascontiguousarray(p.x0, dtype=np.float64), A_bar, dA, goal,
-            Wp, c1, mlp.W2, mlp.b2, mlp.W3, mlp.b3, mlp.relu, np.float32(min(mlp.clip_mps, 3e38)),
-            obs.spheres, obs.boxes, obs.bounds, peers,
-            lim.dt_s, lim.speed_min_mps, lim.speed_max_mps,
-            w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m,
+            x0,
+            A_bar,
+            dA,
+            goal,
+            Wp,
+            c1,
+            mlp.W2,
+            mlp.b2,
+            mlp.W3,
+            mlp.b3,
+            mlp.relu,
+            np.float32(min(mlp.clip_mps, 3e38)),
+            obs.spheres,
+            obs.boxes,
+            obs.bounds,
+            peers,
+            lim.dt_s,
+            lim.speed_min_mps,
+            lim.speed_max_mps,
+            w.goal_weight,
+            w.collision_weight,
+            w.safety_radius_m,
+            w.separation_m,
         )
-    H, _, D = dA.shape
-    s = np.tile(np.asarray(p.x0, dtype=np.float64), (D, 1))
-    P = np.empty((H, 3, D))
-    for k in range(H):  # closed loop: the prior sees the sampled state (l.11)
-        a = prior.act(s, goal) + A_bar[k] + dA[k].T
-        s = s + lim.dt_s * clip_speed(a, lim)
-        P[k] = s.T
-    return positions_utilities(
-        P,
-        goal,
-        obs.spheres,
-        obs.boxes,
-        obs.bounds,
-        peers,
-        w.goal_weight,
-        w.collision_weight,
-        w.safety_radius_m,
-        w.separation_m,
-    )
+    P, _ = _closed_loop_positions(A_bar, dA, problem, prior)
+    return _utilities_of_positions(P, problem)
+
+
+MeanUpdate = Literal["residual", "literal"]
 
 
 def best_response(
@@ -143,6 +186,7 @@ def best_response(
     beta: float,
     D: int,
     rng: np.random.Generator,
+    mean_update: MeanUpdate = "residual",
 ) -> BestResponseResult:
     """One importance-sampling update of the mean action sequence (Eq. 6).
 
@@ -153,6 +197,10 @@ def best_response(
         beta: rationality level (>= 0).
         D: number of sampled action sequences (>= 1).
         rng: the only source of randomness.
+        mean_update: ``residual`` (the default, see the module docstring) or ``literal``:
+            Algorithm 1 taken word for word, averaging the full actions ``pi + A_bar + dA`` into
+            the mean, which then counts the policy again at the next update. ``literal`` exists
+            to measure that choice (docs/informed-prior.md); for open-loop priors both agree.
 
     Returns:
         The new mean and the diagnostics of this update.
@@ -164,18 +212,34 @@ def best_response(
     A_bar = np.ascontiguousarray(A_bar, dtype=np.float64)
     H = A_bar.shape[0]
     dA = prior.perturbations(rng, D, H)
-    U = sample_utilities(A_bar, dA, problem, prior)
-    w, ess = importance_weights(U, beta)
-    # Eq. (6): sum_d w_d (A_bar + dA_d) = A_bar + sum_d w_d dA_d, from the unclipped samples.
-    new = A_bar + dA @ w
-    bound = _mean_bound(prior, problem.limits)
+    if mean_update == "literal" and prior.closed_loop:
+        P, Pi = _closed_loop_positions(A_bar, dA, problem, prior)
+        U = _utilities_of_positions(P, problem)
+        w, ess = importance_weights(U, beta)
+        new = A_bar + (Pi + dA) @ w  # the policy's actions enter the mean
+        bound = problem.limits.speed_max_mps
+    elif mean_update in ("residual", "literal"):
+        U = sample_utilities(A_bar, dA, problem, prior)
+        w, ess = importance_weights(U, beta)
+        # Eq. (6): sum_d w_d (A_bar + dA_d) = A_bar + sum_d w_d dA_d, from the unclipped samples.
+        new = A_bar + dA @ w
+        bound = _mean_bound(prior, problem.limits)
+    else:
+        raise ValueError(
+            f"best_response: mean_update must be residual or literal, got {mean_update!r}"
+        )
     n = np.linalg.norm(new, axis=1, keepdims=True)
     new = np.where(n > bound, new * (bound / np.maximum(n, 1e-300)), new)
     return BestResponseResult(A_bar=new, utilities=U, weights=w, ess=ess)
 
 
 def plan_rollout(
-    x0: np.ndarray, A_bar: np.ndarray, prior: Prior, goal: np.ndarray, limits: Limits
+    x0: np.ndarray,
+    A_bar: np.ndarray,
+    prior: Prior,
+    goal: np.ndarray,
+    limits: Limits,
+    mean_update: MeanUpdate = "residual",
 ) -> tuple[np.ndarray, np.ndarray]:
     """The plan a mean stands for: its executed actions and the positions they reach.
 
@@ -190,7 +254,7 @@ def plan_rollout(
     actions = np.empty((H, 3))
     positions = np.empty((H, 3))
     s = np.asarray(x0, dtype=np.float64).copy()
-    if not prior.closed_loop:
+    if not prior.closed_loop or mean_update == "literal":  # literal: the mean is the plan
         actions[:] = clip_speed(A_bar, limits)
         positions[:] = s + limits.dt_s * np.cumsum(actions, axis=0)
         return actions, positions

@@ -20,6 +20,7 @@ import numpy as np
 from agent.planner.best_response import (
     AgentProblem,
     BestResponseResult,
+    MeanUpdate,
     best_response,
     plan_rollout,
 )
@@ -40,11 +41,13 @@ class AgentParams:
         beta: rationality level (Eq. 5), >= 0.
         prior: the default policy q.
         num_samples: D, sampled action sequences per update.
+        mean_update: how a closed-loop prior's policy enters the mean (`best_response`).
     """
 
     beta: float
     prior: Prior
     num_samples: int
+    mean_update: MeanUpdate = "residual"
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,9 @@ def iterated_best_response(
     actions = np.empty((N, H, 3))
     positions = np.empty((N, H, 3))
     for i, ag in enumerate(agents):  # l.6: the peers' predictions roll out from their means
-        actions[i], positions[i] = plan_rollout(states[i], A[i], ag.prior, goals[i], limits)
+        actions[i], positions[i] = plan_rollout(
+            states[i], A[i], ag.prior, goals[i], limits, ag.mean_update
+        )
     last: list[BestResponseResult | None] = [None] * N
     for _ in range(n_ibr):
         seen = positions if order == "sequential" else positions.copy()
@@ -119,8 +124,12 @@ def iterated_best_response(
                 peers=peers_of(seen, i) if N > 1 else np.zeros((0, H, 3)),
             )
             for _ in range(n_up):
-                res = best_response(A[i], problem, ag.prior, ag.beta, ag.num_samples, rngs[i])
+                res = best_response(
+                    A[i], problem, ag.prior, ag.beta, ag.num_samples, rngs[i], ag.mean_update
+                )
                 A[i] = res.A_bar
             last[i] = res
-            actions[i], positions[i] = plan_rollout(states[i], A[i], ag.prior, goals[i], limits)
+            actions[i], positions[i] = plan_rollout(
+                states[i], A[i], ag.prior, goals[i], limits, ag.mean_update
+            )
     return IBRResult(A_bars=A, actions=actions, positions=positions, last=tuple(last))

@@ -23,11 +23,27 @@ from agent.planner.utility import _add_step_cost
 # Rational approximation of tanh on float32 (max abs error 4e-7 against float64 tanh): unlike
 # libm's tanhf it vectorises, and tanh is most of the MLP's non-matmul cost.
 _TANH_CLAMP = np.float32(7.90531110763549805)
-_A = [np.float32(c) for c in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05,
-                              5.12229709037114e-08, -8.60467152213735e-11, 2.00018790482477e-13,
-                              -2.76076847742355e-16)]  # fmt: skip
-_B = [np.float32(c) for c in (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04,
-                              1.19825839466702e-06)]  # fmt: skip
+_A = [
+    np.float32(c)
+    for c in (
+        4.89352455891786e-03,
+        6.37261928875436e-04,
+        1.48572235717979e-05,
+        5.12229709037114e-08,
+        -8.60467152213735e-11,
+        2.00018790482477e-13,
+        -2.76076847742355e-16,
+    )
+]
+_B = [
+    np.float32(c)
+    for c in (
+        4.89352518554385e-03,
+        2.26843463243900e-03,
+        1.18534705686654e-04,
+        1.19825839466702e-06,
+    )
+]
 A1, A3, A5, A7, A9, A11, A13 = _A
 B0, B2, B4, B6 = _B
 
@@ -71,12 +87,23 @@ class MLPWeights:
 
     def __post_init__(self) -> None:
         for name in ("W1", "b1", "W2", "b2", "W3", "b3"):
-            object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float32))
+            object.__setattr__(
+                self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float32)
+            )
         n1, n2 = self.W1.shape[1], self.W2.shape[1]
-        shapes = {"W1": (9, n1), "b1": (n1,), "W2": (n1, n2), "b2": (n2,), "W3": (n2, 3), "b3": (3,)}
+        shapes = {
+            "W1": (9, n1),
+            "b1": (n1,),
+            "W2": (n1, n2),
+            "b2": (n2,),
+            "W3": (n2, 3),
+            "b3": (3,),
+        }
         for name, shape in shapes.items():
             if getattr(self, name).shape != shape:
-                raise ValueError(f"MLPWeights: {name} has shape {getattr(self, name).shape}, expected {shape}")
+                raise ValueError(
+                    f"MLPWeights: {name} has shape {getattr(self, name).shape}, expected {shape}"
+                )
 
     def first_layer(self, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(3, n1) weights on p and (n1,) offset for ``goal``: the folded first layer."""
@@ -87,20 +114,36 @@ class MLPWeights:
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy")
-def _hidden(px, py, pz, Wp, c1, W2, b2, relu, h1, h2):
+def _activate(h, b, relu):
+    # Flat loops over contiguous memory, one per activation, so that each vectorises.
+    n, m = h.shape
+    f = h.reshape(-1)
+    if relu:
+        for d in range(n):
+            for j in range(m):
+                f[d * m + j] = max(f[d * m + j] + b[j], np.float32(0.0))
+    else:
+        for d in range(n):
+            for j in range(m):
+                f[d * m + j] = fast_tanh(f[d * m + j] + b[j])
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy")
+def _forward(px, py, pz, Wp, c1, W2, b2, W3, b3, clip, relu, h1, h2, out):
+    """out (D, 3) = the MLP's actions at positions (px, py, pz) (float64 [m])."""
     D = px.shape[0]
     n1 = Wp.shape[1]
     for d in range(D):
         x, y, z = np.float32(px[d]), np.float32(py[d]), np.float32(pz[d])
         for j in range(n1):
-            v = c1[j] + x * Wp[0, j] + y * Wp[1, j] + z * Wp[2, j]
-            h1[d, j] = max(v, np.float32(0.0)) if relu else fast_tanh(v)
+            h1[d, j] = x * Wp[0, j] + y * Wp[1, j] + z * Wp[2, j]
+    _activate(h1, c1, relu)
     np.dot(h1, W2, h2)
-    n2 = W2.shape[1]
+    _activate(h2, b2, relu)
+    np.dot(h2, W3, out)
     for d in range(D):
-        for j in range(n2):
-            v = h2[d, j] + b2[j]
-            h2[d, j] = max(v, np.float32(0.0)) if relu else fast_tanh(v)
+        for c in range(3):
+            out[d, c] = min(max(out[d, c] + b3[c], -clip), clip)
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy")
@@ -109,22 +152,52 @@ def mlp_policy_actions(P, Wp, c1, W2, b2, W3, b3, relu, clip):
     N = P.shape[0]
     h1 = np.empty((N, Wp.shape[1]), np.float32)
     h2 = np.empty((N, W2.shape[1]), np.float32)
-    _hidden(P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy(), Wp, c1, W2, b2, relu, h1, h2)
-    out = np.empty((N, 3))
-    for d in range(N):
-        for c in range(3):
-            v = b3[c]
-            for j in range(W3.shape[0]):
-                v += h2[d, j] * W3[j, c]
-            out[d, c] = min(max(v, -clip), clip)
-    return out
+    out = np.empty((N, 3), np.float32)
+    _forward(
+        P[:, 0].copy(),
+        P[:, 1].copy(),
+        P[:, 2].copy(),
+        Wp,
+        c1,
+        W2,
+        b2,
+        W3,
+        b3,
+        clip,
+        relu,
+        h1,
+        h2,
+        out,
+    )
+    return out.astype(np.float64)
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy")
 def mlp_closed_loop_utilities(
-    x0, A_bar, dA, goal, Wp, c1, W2, b2, W3, b3, relu, clip,
-    spheres, boxes, bounds, peers, dt, vmin, vmax, wg, wc, rs, sep,
-):  # fmt: skip
+    x0,
+    A_bar,
+    dA,
+    goal,
+    Wp,
+    c1,
+    W2,
+    b2,
+    W3,
+    b3,
+    relu,
+    clip,
+    spheres,
+    boxes,
+    bounds,
+    peers,
+    dt,
+    vmin,
+    vmax,
+    wg,
+    wc,
+    rs,
+    sep,
+):
     """Utilities of D closed-loop rollouts ``a = pi(s) + A_bar + dA`` (Algorithm 1, l.8-16).
 
     Args:
@@ -143,19 +216,14 @@ def mlp_closed_loop_utilities(
     U = np.zeros(D)
     h1 = np.empty((D, Wp.shape[1]), np.float32)
     h2 = np.empty((D, n2), np.float32)
+    pi = np.empty((D, 3), np.float32)
     for k in range(H):
-        _hidden(px, py, pz, Wp, c1, W2, b2, relu, h1, h2)
+        _forward(px, py, pz, Wp, c1, W2, b2, W3, b3, clip, relu, h1, h2, pi)  # l.11: pi(s, g)
         mx, my, mz = A_bar[k, 0], A_bar[k, 1], A_bar[k, 2]
-        for d in range(D):
-            vx, vy, vz = b3[0], b3[1], b3[2]
-            for j in range(n2):
-                h = h2[d, j]
-                vx += h * W3[j, 0]
-                vy += h * W3[j, 1]
-                vz += h * W3[j, 2]
-            ax = min(max(vx, -clip), clip) + mx + dA[k, 0, d]
-            ay = min(max(vy, -clip), clip) + my + dA[k, 1, d]
-            az = min(max(vz, -clip), clip) + mz + dA[k, 2, d]
+        for d in range(D):  # l.12: a = pi(s, g) + A_bar + eps
+            ax = pi[d, 0] + mx + dA[k, 0, d]
+            ay = pi[d, 1] + my + dA[k, 1, d]
+            az = pi[d, 2] + mz + dA[k, 2, d]
             n2_ = ax * ax + ay * ay + az * az
             s = dt
             if n2_ > vmax * vmax:

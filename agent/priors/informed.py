@@ -88,8 +88,12 @@ def _extract_mlp(model) -> MLPWeights | None:
                     consts[n.output[0]] = numpy_helper.to_array(a.t)
     nodes = [n for n in g.node if n.op_type != "Constant"]
     ops = [n.op_type for n in nodes]
-    if ops not in (["Gemm", "Tanh", "Gemm", "Tanh", "Gemm"], ["Gemm", "Tanh", "Gemm", "Tanh", "Gemm", "Clip"],
-                   ["Gemm", "Relu", "Gemm", "Relu", "Gemm"], ["Gemm", "Relu", "Gemm", "Relu", "Gemm", "Clip"]):  # fmt: skip
+    if ops not in (
+        ["Gemm", "Tanh", "Gemm", "Tanh", "Gemm"],
+        ["Gemm", "Tanh", "Gemm", "Tanh", "Gemm", "Clip"],
+        ["Gemm", "Relu", "Gemm", "Relu", "Gemm"],
+        ["Gemm", "Relu", "Gemm", "Relu", "Gemm", "Clip"],
+    ):
         return None
     # The chain must be linear: each node consumes the previous node's output.
     prev = g.input[0].name
@@ -102,7 +106,9 @@ def _extract_mlp(model) -> MLPWeights | None:
     layers = []
     for n in (nodes[0], nodes[2], nodes[4]):
         attrs = {a.name: a for a in n.attribute}
-        if attrs.get("alpha", None) and attrs["alpha"].f != 1.0 or attrs.get("beta", None) and attrs["beta"].f != 1.0:
+        if (attrs.get("alpha", None) and attrs["alpha"].f != 1.0) or (
+            attrs.get("beta", None) and attrs["beta"].f != 1.0
+        ):
             return None
         if "transA" in attrs and attrs["transA"].i:
             return None
@@ -144,12 +150,16 @@ def load_policy_model(path: str | Path) -> PolicyModel:
     except OSError as e:
         raise PriorLoadError(f"{path}: cannot read model file ({e.strerror})") from None
     if len(data) > MAX_MODEL_BYTES:
-        raise PriorLoadError(f"{path}: model is {len(data)} bytes, over the {MAX_MODEL_BYTES} byte cap")
+        raise PriorLoadError(
+            f"{path}: model is {len(data)} bytes, over the {MAX_MODEL_BYTES} byte cap"
+        )
     try:
         model = onnx.load_from_string(data)
         onnx.checker.check_model(model)
     except Exception as e:  # onnx raises DecodeError, ValidationError and others
-        raise PriorLoadError(f"{path}: not a valid ONNX model ({type(e).__name__}: {e})"[:500]) from None
+        raise PriorLoadError(
+            f"{path}: not a valid ONNX model ({type(e).__name__}: {e})"[:500]
+        ) from None
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
@@ -161,7 +171,9 @@ def load_policy_model(path: str | Path) -> PolicyModel:
         raise PriorLoadError(f"{path}: onnxruntime cannot load it ({e})"[:500]) from None
     ins, outs = sess.get_inputs(), sess.get_outputs()
     if len(ins) != 1 or len(outs) != 1:
-        raise PriorLoadError(f"{path}: has {len(ins)} inputs and {len(outs)} outputs, expected 1 and 1")
+        raise PriorLoadError(
+            f"{path}: has {len(ins)} inputs and {len(outs)} outputs, expected 1 and 1"
+        )
 
     def check(kind: str, arg, size: int) -> None:
         shape = list(arg.shape)
@@ -175,21 +187,37 @@ def load_policy_model(path: str | Path) -> PolicyModel:
     check("output", outs[0], ACT_DIM)
     meta = dict(sess.get_modelmeta().custom_metadata_map)
     if "obs_layout" in meta and meta["obs_layout"] != OBS_LAYOUT:
-        raise PriorLoadError(f"{path}: obs_layout is {meta['obs_layout']!r}, expected {OBS_LAYOUT!r}")
+        raise PriorLoadError(
+            f"{path}: obs_layout is {meta['obs_layout']!r}, expected {OBS_LAYOUT!r}"
+        )
     if meta.get("obs_units", "m") != "m":
         raise PriorLoadError(f"{path}: obs_units is {meta['obs_units']!r}, expected 'm'")
-    pm = PolicyModel(path=path, sha256=hashlib.sha256(data).hexdigest(), metadata=meta,
-                     mlp=_extract_mlp(model), _session=sess, _input=ins[0].name)  # fmt: skip
+    pm = PolicyModel(
+        path=path,
+        sha256=hashlib.sha256(data).hexdigest(),
+        metadata=meta,
+        mlp=_extract_mlp(model),
+        _session=sess,
+        _input=ins[0].name,
+    )
     probe = _probe_observations()
     try:
         out = pm.run_onnxruntime(probe)
     except Exception as e:
-        raise PriorLoadError(f"{path}: fails on a batch of {len(probe)} observations ({e})"[:500]) from None
+        raise PriorLoadError(
+            f"{path}: fails on a batch of {len(probe)} observations ({e})"[:500]
+        ) from None
     if out.shape != (len(probe), ACT_DIM):
-        raise PriorLoadError(f"{path}: output has shape {out.shape} for a batch of {len(probe)}, expected ({len(probe)}, 3)")
+        raise PriorLoadError(
+            f"{path}: output has shape {out.shape} for a batch of {len(probe)}, "
+            f"expected ({len(probe)}, 3)"
+        )
     bad = ~np.isfinite(out).all(axis=1)
     if bad.any():
-        raise PriorLoadError(f"{path}: gives non-finite actions (NaN or inf) for {int(bad.sum())} of {len(probe)} probe observations")
+        raise PriorLoadError(
+            f"{path}: gives non-finite actions (NaN or inf) for {int(bad.sum())} of "
+            f"{len(probe)} probe observations"
+        )
     return pm
 
 
@@ -202,17 +230,29 @@ class InformedPrior(Prior):
     closed_loop = True
 
     def __init__(
-        self, *, model: str | Path | PolicyModel | None = None, sigma_mps: float = 0.5,
+        self,
+        *,
+        model: str | Path | PolicyModel | None = None,
+        sigma_mps: float = 0.5,
         executor: Executor = "auto",
-    ) -> None:  # fmt: skip
-        super().__init__(eps_mps=sigma_mps)
+    ) -> None:
         if not sigma_mps >= 0:
             raise ValueError(f"InformedPrior: sigma must be >= 0, got {sigma_mps}")
+        super().__init__(eps_mps=sigma_mps)
         if executor not in ("auto", "compiled", "onnxruntime"):
-            raise ValueError(f"InformedPrior: executor must be auto, compiled or onnxruntime, got {executor!r}")
-        pm = model if isinstance(model, PolicyModel) else load_policy_model(model or default_model_path())
+            raise ValueError(
+                f"InformedPrior: executor must be auto, compiled or onnxruntime, got {executor!r}"
+            )
+        pm = (
+            model
+            if isinstance(model, PolicyModel)
+            else load_policy_model(model or default_model_path())
+        )
         if executor == "compiled" and pm.mlp is None:
-            raise PriorLoadError(f"{pm.path}: graph is not the Gemm-act-Gemm-act-Gemm shape the compiled executor runs")
+            raise PriorLoadError(
+                f"{pm.path}: graph is not the Gemm-act-Gemm-act-Gemm shape "
+                "the compiled executor runs"
+            )
         self.model = pm
         self.sigma_mps = float(sigma_mps)
         self.executor = "onnxruntime" if executor == "onnxruntime" or pm.mlp is None else "compiled"
@@ -220,7 +260,10 @@ class InformedPrior(Prior):
 
     @property
     def prior_id(self) -> str:
-        return f"informed:model={self.model.path},sigma={self.sigma_mps:g}"
+        # The same text as the spec it came from: the shipped model goes without a path.
+        shipped = self.model.path.resolve() == default_model_path().resolve()
+        model = "" if shipped else f"model={self.model.path},"
+        return f"informed:{model}sigma={self.sigma_mps:g}"
 
     @property
     def model_sha256(self) -> str:
@@ -252,5 +295,7 @@ class InformedPrior(Prior):
             m = self.model.mlp
             Wp, c1 = self.folded_first_layer(goal)
             P = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, 3)
-            return mlp_policy_actions(P, Wp, c1, m.W2, m.b2, m.W3, m.b3, m.relu, np.float32(min(m.clip_mps, 3e38)))
+            return mlp_policy_actions(
+                P, Wp, c1, m.W2, m.b2, m.W3, m.b3, m.relu, np.float32(min(m.clip_mps, 3e38))
+            )
         return self.model.run_onnxruntime(observation(states, goal))

@@ -69,9 +69,12 @@ class PriorSpec:
             raise PriorSpecError(f"prior spec '{self}': {e}") from e
 
     def __str__(self) -> str:
-        return self.kind + (
-            ":" + ",".join(f"{k}={v:g}" for k, v in self.params) if self.params else ""
-        )
+        parts = [
+            f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+            for k, v in self.params
+            if v is not None
+        ]
+        return self.kind + (":" + ",".join(parts) if parts else "")
 
 
 def _number(spec: str, name: str, value: Any) -> float:
@@ -100,9 +103,17 @@ def _from_parts(text: str, kind: str, raw: Mapping[str, Any]) -> PriorSpec:
             f"prior spec '{text}': unknown parameter '{unknown[0]}' for {kind}, "
             f"expected any of {sorted(allowed)}"
         )
-    params = {
-        name: _number(text, name, raw.get(name, default)) for name, default in allowed.items()
-    }
+    params: dict[str, float | str | None] = {}
+    for name, default in allowed.items():
+        if isinstance(default, float):
+            params[name] = _number(text, name, raw.get(name, default))
+        else:
+            value = raw.get(name, default)
+            if value is not None and (not isinstance(value, str) or not value.strip()):
+                raise PriorSpecError(
+                    f"prior spec '{text}': {name} must be a non-empty text, got {value!r}"
+                )
+            params[name] = None if value is None else value.strip()
     try:  # the prior's constructor checks the values (sigma > 0, ...) with its own message
         _KINDS[kind].build(**params)
     except ValueError as e:

@@ -16,14 +16,14 @@ obstacles to learn about: the planner handles those).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 
 from agent.planner.dynamics import Limits, clip_speed
-from agent.priors.layout import OBS_DIM, observation
+from agent.priors.layout import observation
 from sim_world.scenario import load_scenario
 
 
@@ -41,7 +41,7 @@ class EnvConfig:
     """
 
     bounds: tuple[float, ...] = (0.0, 0.0, 0.0, 10.0, 10.0, 4.0)
-    limits: Limits = Limits()
+    limits: Limits = field(default_factory=Limits)
     obs_scale_m: float = 5.0
     goal_tolerance_m: float = 0.3
     max_steps: int = 150
@@ -54,21 +54,29 @@ class EnvConfig:
     @classmethod
     def from_train_scenario(cls) -> EnvConfig:
         s = load_scenario("train")
-        return cls(bounds=tuple(float(b) for b in s.obstacles.bounds), limits=s.limits,
-                   goal_tolerance_m=s.episode.goal_tolerance_m)
+        return cls(
+            bounds=tuple(float(b) for b in s.obstacles.bounds),
+            limits=s.limits,
+            goal_tolerance_m=s.episode.goal_tolerance_m,
+        )
 
 
 class GoalReachEnv(gym.Env):
     """One drone, one goal, no obstacles. Keyword-only API, as Gymnasium's."""
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(self, *, config: EnvConfig | None = None) -> None:
         self.config = config or EnvConfig.from_train_scenario()
         c = self.config
         self._lo = np.array(c.bounds[:3])
         self._hi = np.array(c.bounds[3:])
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
+        span = self._hi - self._lo
+        low = np.concatenate([self._lo, self._lo, -span]) / c.obs_scale_m
+        high = np.concatenate([self._hi, self._hi, span]) / c.obs_scale_m
+        self.observation_space = gym.spaces.Box(
+            low.astype(np.float32), high.astype(np.float32), dtype=np.float32
+        )
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._p = np.zeros(3)
         self._g = np.zeros(3)
@@ -98,7 +106,11 @@ class GoalReachEnv(gym.Env):
         d_after = np.linalg.norm(self._g - self._p)
         self._t += 1
         reached = bool(d_after <= c.goal_tolerance_m)
-        reward = c.progress_weight * (d_before - d_after) - c.step_cost + (c.goal_bonus if reached else 0.0)
+        reward = (
+            c.progress_weight * (d_before - d_after)
+            - c.step_cost
+            + (c.goal_bonus if reached else 0.0)
+        )
         truncated = self._t >= c.max_steps and not reached
         info = {"goal": self._g.copy(), "position": self._p.copy(), "reached": reached}
         return self._obs(), float(reward), reached, truncated, info

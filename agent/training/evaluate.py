@@ -23,8 +23,9 @@ class Evaluation:
     mean_steps: float
 
 
-def evaluate_policy(policy: PolicyFn, *, episodes: int = 200, seed: int = 12345,
-                    config: EnvConfig | None = None) -> Evaluation:  # fmt: skip
+def evaluate_policy(
+    policy: PolicyFn, *, episodes: int = 200, seed: int = 12345, config: EnvConfig | None = None
+) -> Evaluation:
     """Run ``episodes`` seeded episodes of `GoalReachEnv` with a deterministic policy.
 
     The policy sees observations in metres and returns velocities in m/s, as an exported model
@@ -46,6 +47,9 @@ def evaluate_policy(policy: PolicyFn, *, episodes: int = 200, seed: int = 12345,
         if info["reached"]:
             steps.append(t)
         returns.append(total)
-    return Evaluation(episodes=episodes, success_rate=successes / episodes,
-                      mean_return=float(np.mean(returns)),
-                      mean_steps=float(np.mean(steps)) if steps else float("nan"))  # fmt: skip
+    return Evaluation(
+        episodes=episodes,
+        success_rate=successes / episodes,
+        mean_return=float(np.mean(returns)),
+        mean_steps=float(np.mean(steps)) if steps else float("nan"),
+    )

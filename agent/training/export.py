@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +42,14 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
-def flight_actor(policy: nn.Module, *, obs_scale_m: float, action_scale_mps: float) -> nn.Sequential:
+def flight_actor(
+    policy: nn.Module, *, obs_scale_m: float, action_scale_mps: float
+) -> nn.Sequential:
     """The deterministic actor of an SB3 ``ActorCriticPolicy`` as one Sequential in flight units.
 
-    ``clip(action_net(pi(obs / L)), -1, 1) * a`` equals ``clip(a * action_net(pi(obs / L)), -a, a)``,
-    so the scales fold into the first and last Linear layers exactly.
+    ``clip(action_net(pi(obs / L)), -1, 1) * a`` equals
+    ``clip(a * action_net(pi(obs / L)), -a, a)``, so the scales fold into the first and last
+    Linear layers exactly.
     """
     layers = [m for m in policy.mlp_extractor.policy_net] + [policy.action_net]
     out: list[nn.Module] = []
@@ -78,6 +82,20 @@ def export_onnx(actor: nn.Module, path: str | Path, *, metadata: dict[str, str])
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     dummy = torch.zeros(1, OBS_DIM)
+    # The TorchScript exporter (dynamo=False) gives the plain Gemm/Tanh/Clip graph the compiled
+    # executor reads, without the onnxscript dependency; torch is pinned, so its deprecation
+    # notice is silenced here rather than shown to every user.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        _export(actor, dummy, path)
+    model = onnx.load(str(path))
+    onnx.helper.set_model_props(model, {k: str(v) for k, v in metadata.items()})
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+def _export(actor: nn.Module, dummy: torch.Tensor, path: Path) -> None:
     torch.onnx.export(
         actor,
         (dummy,),
@@ -88,15 +106,15 @@ def export_onnx(actor: nn.Module, path: str | Path, *, metadata: dict[str, str])
         opset_version=17,
         dynamo=False,
     )
-    model = onnx.load(str(path))
-    onnx.helper.set_model_props(model, {k: str(v) for k, v in metadata.items()})
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
 
 
 def standard_metadata(
-    *, obs_scale_m: float, action_scale_mps: float, dt_s: float, seed: int, total_steps: int,
+    *,
+    obs_scale_m: float,
+    action_scale_mps: float,
+    dt_s: float,
+    seed: int,
+    total_steps: int,
     net_arch: list[int],
 ) -> dict[str, str]:
     """The metadata every exported prior carries (read back by `agent.priors.informed`)."""

@@ -2,6 +2,10 @@
 
     train-prior --seed 0 --steps 300000 --out agent/priors/models/informed-v1.onnx
 
+That is the exact command that made the shipped model. Two tanh layers of 32 are the default: the
+obstacle-free goal-reaching policy needs no more (100% success either way), and the prior runs
+inside every rollout step, where 2x64 costs about three times as much (docs/informed-prior.md).
+
 A given seed gives the same model on the same machine: torch runs on one thread, and every
 generator (PyTorch, NumPy, the environments) is seeded from ``--seed``.
 """
@@ -41,7 +45,7 @@ class TrainConfig:
     n_steps: int = 256
     batch_size: int = 256
     learning_rate: float = 3e-4
-    hidden: int = 64
+    hidden: int = 32
     progress: bool = True
 
 
@@ -57,12 +61,22 @@ def train(cfg: TrainConfig):
     env_cfg = EnvConfig.from_train_scenario()
     env = make_vec_env(lambda: GoalReachEnv(config=env_cfg), n_envs=cfg.n_envs, seed=cfg.seed)
     model = PPO(
-        "MlpPolicy", env, seed=cfg.seed, device="cpu", verbose=0,
-        n_steps=cfg.n_steps, batch_size=cfg.batch_size, learning_rate=cfg.learning_rate,
-        gamma=0.99, gae_lambda=0.95, ent_coef=0.0,
-        policy_kwargs={"net_arch": {"pi": [cfg.hidden] * 2, "vf": [cfg.hidden] * 2},
-                       "activation_fn": torch.nn.Tanh},
-    )  # fmt: skip
+        "MlpPolicy",
+        env,
+        seed=cfg.seed,
+        device="cpu",
+        verbose=0,
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        learning_rate=cfg.learning_rate,
+        gamma=0.99,
+        gae_lambda=0.95,
+        ent_coef=0.0,
+        policy_kwargs={
+            "net_arch": {"pi": [cfg.hidden] * 2, "vf": [cfg.hidden] * 2},
+            "activation_fn": torch.nn.Tanh,
+        },
+    )
     callback = None
     if cfg.progress:
         callback = _progress_callback(cfg.steps)
@@ -96,16 +110,23 @@ def export_trained(model, cfg: TrainConfig) -> Path:
     a = env_cfg.limits.speed_max_mps
     actor = flight_actor(model.policy, obs_scale_m=env_cfg.obs_scale_m, action_scale_mps=a)
     meta = standard_metadata(
-        obs_scale_m=env_cfg.obs_scale_m, action_scale_mps=a, dt_s=env_cfg.limits.dt_s,
-        seed=cfg.seed, total_steps=cfg.steps, net_arch=[cfg.hidden, cfg.hidden],
-    )  # fmt: skip
+        obs_scale_m=env_cfg.obs_scale_m,
+        action_scale_mps=a,
+        dt_s=env_cfg.limits.dt_s,
+        seed=cfg.seed,
+        total_steps=cfg.steps,
+        net_arch=[cfg.hidden, cfg.hidden],
+    )
     return export_onnx(actor, cfg.out, metadata=meta)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `train-prior` console script."""
-    p = argparse.ArgumentParser(prog="train-prior", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="train-prior",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     d = TrainConfig()
     p.add_argument("--seed", type=int, default=d.seed, help="seed of every generator in training")
     p.add_argument("--steps", type=int, default=d.steps, help="total environment steps of PPO")
@@ -116,13 +137,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.seed < 0 or args.steps < 1 or args.n_envs < 1 or args.hidden < 1:
         p.error("--seed must be >= 0 and --steps, --n-envs, --hidden >= 1")
-    cfg = dataclasses.replace(d, seed=args.seed, steps=args.steps, out=args.out,
-                              n_envs=args.n_envs, hidden=args.hidden, progress=not args.no_progress)  # fmt: skip
+    cfg = dataclasses.replace(
+        d,
+        seed=args.seed,
+        steps=args.steps,
+        out=args.out,
+        n_envs=args.n_envs,
+        hidden=args.hidden,
+        progress=not args.no_progress,
+    )
     try:
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError as e:
-        print(f"train-prior: needs the train extra ({e}): pip install -e '.[train]'", file=sys.stderr)
+        print(
+            f"train-prior: needs the train extra ({e}): pip install -e '.[train]'", file=sys.stderr
+        )
         return 2
     model = train(cfg)
     path = export_trained(model, cfg)

@@ -26,7 +26,7 @@ def run(*args, timeout=300):
     )
 
 
-SWAP_GAP_SAMPLES = "1000"  # per update and agent; fewer often leaves both drones at the window
+SWAP_GAP_SAMPLES = "200"  # per update and agent: informed cf1 and uniform cf2 take turns
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +67,9 @@ def test_json_summary_has_the_documented_keys(swap_gap):
             "positions",
         } <= set(a)
         assert len(a["positions"]) == s["steps"] + 1 and all(len(p) == 3 for p in a["positions"])
-        assert a["prior"] == "uniform:half_width=1,eps=0" and a["beta"] == 0.1
+        assert a["beta"] == 0.1
+    assert s["agents"][0]["prior"] == "informed:sigma=0.5"
+    assert s["agents"][1]["prior"] == "uniform:half_width=1,eps=0"
 
 
 def test_same_seed_same_run_and_overrides_apply():

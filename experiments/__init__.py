@@ -1,0 +1,1 @@
+"""Reproducing the paper's experiments; `experiments.score` defines the normalized score."""
