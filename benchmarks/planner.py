@@ -11,7 +11,11 @@ run, so machine noise hits both alike, and the table reports the ratio.
     python benchmarks/planner.py --quick    # fewer repetitions
     python benchmarks/planner.py --no-reference   # ours only (no torch needed)
 
-The reference needs the ``bench`` extra: ``pip install -e '.[bench]'``.
+The informed prior's update is measured the same way against its own reference: the same model
+run by onnxruntime once per rollout step (the executor for any model) against the compiled
+executor fused into the rollout kernel, for the shipped 2x32 policy and for a 2x64 one.
+
+The pytorch_mppi reference needs the ``bench`` extra: ``pip install -e '.[bench]'``.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.planner import AgentProblem, Limits, Obstacles, UtilityWeights, best_response
 from agent.priors import UniformPrior
+from agent.priors.informed import InformedPrior, default_model_path
 
 
 @dataclass(frozen=True)
@@ -137,6 +142,51 @@ def reference(case: Case, beta: float = 0.1) -> Callable[[], None]:
     return step
 
 
+def informed(case: Case, model: Path, executor: str, beta: float = 0.1) -> Callable[[], None]:
+    problem, A_bar = make_problem(case)
+    prior = InformedPrior(model=model, sigma_mps=0.5, executor=executor)
+    rng = np.random.default_rng(1)
+    state = {"A": A_bar}
+
+    def step() -> None:
+        state["A"] = best_response(state["A"], problem, prior, beta, case.D, rng).A_bar
+
+    return step
+
+
+def random_mlp_onnx(path: Path, hidden: int, seed: int = 0) -> Path:
+    """A 9-hidden-hidden-3 tanh MLP in the exported graph shape, with random weights."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    rng = np.random.default_rng(seed)
+    dims, inits, nodes, prev = [9, hidden, hidden, 3], [], [], "obs"
+    for i in range(3):
+        W = rng.normal(0, 1 / np.sqrt(dims[i]), (dims[i + 1], dims[i])).astype(np.float32)
+        inits += [
+            numpy_helper.from_array(W, f"W{i}"),
+            numpy_helper.from_array(np.zeros(dims[i + 1], np.float32), f"b{i}"),
+        ]
+        nodes.append(helper.make_node("Gemm", [prev, f"W{i}", f"b{i}"], [f"g{i}"], transB=1))
+        prev = f"g{i}"
+        if i < 2:
+            nodes.append(helper.make_node("Tanh", [prev], [f"t{i}"]))
+            prev = f"t{i}"
+    inits += [
+        numpy_helper.from_array(np.array(v, np.float32), n) for n, v in (("lo", -1.0), ("hi", 1.0))
+    ]
+    nodes.append(helper.make_node("Clip", [prev, "lo", "hi"], ["action"]))
+    graph = helper.make_graph(
+        nodes,
+        "policy",
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", 9])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 3])],
+        initializer=inits,
+    )
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
+    return path
+
+
 def time_alternating(
     fns: dict[str, Callable[[], None]], reps: int, blocks: int
 ) -> dict[str, float]:
@@ -207,6 +257,32 @@ def main(argv: list[str] | None = None) -> int:
                 "ratio": None if ref is None else round(ref / t["ours"], 2),
             }
         )
+    import tempfile
+
+    informed_cases = []
+    with tempfile.TemporaryDirectory() as tmp:
+        models = [
+            ("shipped 2x32", default_model_path(), 32),
+            ("2x64 (random weights)", random_mlp_onnx(Path(tmp) / "mlp64.onnx", 64), 64),
+        ]
+        for label, model, hidden in models:
+            fns = {
+                "compiled": informed(MAIN, model, "compiled"),
+                "onnxruntime": informed(MAIN, model, "onnxruntime"),
+            }
+            t = time_alternating(fns, reps, blocks)
+            informed_cases.append(
+                {
+                    "name": f"informed {label}",
+                    "D": MAIN.D,
+                    "H": MAIN.H,
+                    "agents": MAIN.agents,
+                    "hidden": hidden,
+                    "compiled_ms": round(t["compiled"], 4),
+                    "onnxruntime_ms": round(t["onnxruntime"], 4),
+                    "ratio": round(t["onnxruntime"] / t["compiled"], 2),
+                }
+            )
     by = {c["name"]: c for c in cases}
     lin_d = fit_linear([c.D for c in SWEEP_D], [by[c.name]["ours_ms"] for c in SWEEP_D])
     lin_n = fit_linear([c.agents for c in SWEEP_N], [by[c.name]["ours_ms"] for c in SWEEP_N])
@@ -215,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
             json.dumps(
                 {
                     "cases": cases,
+                    "informed_cases": informed_cases,
                     "linear_in_D": dict(zip(("a_ms", "b_ms", "r2"), lin_d, strict=True)),
                     "linear_in_agents": dict(zip(("a_ms", "b_ms", "r2"), lin_n, strict=True)),
                 }
@@ -226,6 +303,11 @@ def main(argv: list[str] | None = None) -> int:
         ref = "-" if c["pytorch_mppi_ms"] is None else f"{c['pytorch_mppi_ms']:.3f}"
         ratio = "-" if c["ratio"] is None else f"{c['ratio']:.1f}x"
         print(f"{c['name']:<44} {c['ours_ms']:>9.3f} {ref:>16} {ratio:>7}")
+    head = "informed prior (D=400, H=20, 5 agents)"
+    print(f"\n{head:<44} {'compiled ms':>11} {'onnxruntime ms':>15} {'ratio':>7}")
+    for c in informed_cases:
+        ms = f"{c['compiled_ms']:>11.3f} {c['onnxruntime_ms']:>15.3f}"
+        print(f"{c['name']:<44} {ms} {c['ratio']:>6.1f}x")
     print(
         f"\nours vs D:      {lin_d[0]:.3f} ms + {1e3 * lin_d[1]:.3f} us/sample, "
         f"R^2 = {lin_d[2]:.4f}"
