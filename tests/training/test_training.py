@@ -139,3 +139,21 @@ def test_train_cli_writes_a_loadable_model_with_its_metadata(tmp_path):
     assert len(meta["source_sha256"]) == 16
     bad = subprocess.run([*cmd, "--steps", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--steps" in bad.stderr
+
+
+def test_the_shipped_model_was_made_by_the_current_training_code():
+    from agent.training.export import source_hash
+
+    meta = load_policy_model(default_model_path()).metadata
+    assert meta["source_sha256"] == source_hash(), "training code changed: retrain the shipped model (docs/informed-prior.md)"
+    assert (meta["train_seed"], meta["train_steps"], meta["net_arch"]) == ("0", "300000", "[32, 32]")
+
+
+@pytest.mark.slow
+def test_the_documented_command_reproduces_the_shipped_model(tmp_path):
+    # docs/informed-prior.md: train-prior --seed 0 --steps 300000 (about two minutes).
+    shipped = load_policy_model(default_model_path())
+    cfg = TrainConfig(seed=0, steps=300_000, out=tmp_path / "again.onnx", progress=False)
+    again = load_policy_model(export_trained(train(cfg), cfg))
+    for name in ("W1", "b1", "W2", "b2", "W3", "b3"):
+        np.testing.assert_array_equal(getattr(again.mlp, name), getattr(shipped.mlp, name))
