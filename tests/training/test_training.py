@@ -145,8 +145,14 @@ def test_the_shipped_model_was_made_by_the_current_training_code():
     from agent.training.export import source_hash
 
     meta = load_policy_model(default_model_path()).metadata
-    assert meta["source_sha256"] == source_hash(), "training code changed: retrain the shipped model (docs/informed-prior.md)"
-    assert (meta["train_seed"], meta["train_steps"], meta["net_arch"]) == ("0", "300000", "[32, 32]")
+    assert meta["source_sha256"] == source_hash(), (
+        "training code changed: retrain the shipped model (docs/informed-prior.md)"
+    )
+    assert (meta["train_seed"], meta["train_steps"], meta["net_arch"]) == (
+        "0",
+        "300000",
+        "[32, 32]",
+    )
 
 
 @pytest.mark.slow
