@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from bus_schemas.session import DEFAULT_ENDPOINT
 from sim_world.scenario import ScenarioError, load_scenario, shipped_scenarios
 
 EXIT_OK = 0
@@ -49,6 +50,8 @@ class LaunchConfig:
     beta: float | None = None
     steps: int | None = None
     progress: bool = False
+    lockstep: bool = False
+    listen: str = DEFAULT_ENDPOINT
 
 
 class CliError(Exception):
@@ -57,10 +60,14 @@ class CliError(Exception):
 
 def launch(cfg: LaunchConfig) -> int:
     """Run `coordinator launch`; return the exit code."""
-    if not cfg.in_process:
+    if not cfg.in_process and cfg.order == "sequential":
         raise CliError(
-            "the distributed launch (one process per agent over Zenoh) is not in this "
-            "version yet; run the scenario with --in-process"
+            "--order sequential needs --in-process: agents in separate processes answer each "
+            "other's previous plans (the simultaneous order)"
+        )
+    if cfg.in_process and cfg.lockstep:
+        raise CliError(
+            "--lockstep selects the distributed world's clock; drop it with --in-process"
         )
     if cfg.plot is not None and not cfg.plot.parent.is_dir():
         raise CliError(f"--plot: folder {str(cfg.plot.parent)!r} does not exist")
@@ -76,14 +83,30 @@ def launch(cfg: LaunchConfig) -> int:
     except ScenarioError as e:
         raise CliError(str(e)) from None
     # The planner (and its compiled kernels) load only when a run needs them.
-    from coordinator.inprocess import RunInterruptedError, run_in_process, stop_on_signals
+    from bus_schemas.process import stop_on_signals
+    from coordinator.inprocess import RunInterruptedError, run_in_process
     from coordinator.summary import format_summary
 
     try:
         with stop_on_signals() as stop:
-            _, summary = run_in_process(scenario, progress=cfg.progress, stop=stop)
-    except RunInterruptedError as e:
-        print(f"coordinator: {e}", file=sys.stderr)
+            if cfg.in_process:
+                _, summary = run_in_process(scenario, progress=cfg.progress, stop=stop)
+            else:
+                from coordinator.launch import DistributedRun, LaunchError, run_distributed
+
+                run = DistributedRun(
+                    scenario_arg=cfg.scenario,
+                    scenario=scenario.with_overrides(order="simultaneous"),
+                    lockstep=cfg.lockstep, endpoint=cfg.listen, seed=cfg.seed,
+                    samples=cfg.samples, prior=cfg.prior, beta=cfg.beta, steps=cfg.steps,
+                    progress=cfg.progress,
+                )  # fmt: skip
+                try:
+                    _, summary = run_distributed(run, stop)
+                except LaunchError as e:
+                    raise CliError(str(e)) from None
+    except (RunInterruptedError, KeyboardInterrupt) as e:
+        print(f"coordinator: {e or 'interrupted'}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if cfg.plot is not None:
         from coordinator.plot import plot_summary
@@ -95,6 +118,20 @@ def launch(cfg: LaunchConfig) -> int:
         print(format_summary(summary))
         if cfg.plot is not None:
             print(f"plot written to {cfg.plot}")
+    return EXIT_OK
+
+
+def run_bus(endpoint: str) -> int:
+    """`coordinator bus`: host the router until SIGINT or SIGTERM."""
+    from bus_schemas.process import stop_on_signals
+    from bus_schemas.session import BusConfigError, open_session, router_config
+
+    try:
+        with stop_on_signals() as stop, open_session(router_config(endpoint)):
+            print(f"bus: Zenoh router listening on {endpoint}; Ctrl-C stops it", file=sys.stderr)
+            stop.wait()
+    except BusConfigError as e:
+        raise CliError(str(e)) from None
     return EXIT_OK
 
 
@@ -128,6 +165,25 @@ def _build_parser() -> argparse.ArgumentParser:
         default=None,
         help="progress bar on stderr (default: when stderr is a terminal)",
     )
+    la.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="distributed: the world waits for every agent's plan each tick (reproducible)",
+    )
+    la.add_argument(
+        "--listen",
+        default=DEFAULT_ENDPOINT,
+        metavar="ENDPOINT",
+        help=f"distributed: where the embedded bus listens (default {DEFAULT_ENDPOINT})",
+    )
+    bus = sub.add_parser(
+        "bus",
+        help="run the embedded bus (a Zenoh router) until Ctrl-C",
+        description="Run the embedded bus for agents and worlds started by hand.",
+    )
+    bus.add_argument(
+        "--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help="where to listen"
+    )
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return p
 
@@ -137,6 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command == "bus":
+            return run_bus(args.listen)
         if args.command == "scenarios":
             for name in shipped_scenarios():
                 print(f"{name:<12} {load_scenario(name).description}")
@@ -153,6 +211,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             beta=args.beta,
             steps=args.steps,
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
+            lockstep=args.lockstep,
+            listen=args.listen,
         )
         return launch(cfg)
     except CliError as e:

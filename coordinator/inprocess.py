@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
 from tqdm import tqdm
@@ -22,25 +19,6 @@ class RunInterruptedError(Exception):
     def __init__(self, steps: int) -> None:
         super().__init__(f"interrupted after {steps} steps")
         self.steps = steps
-
-
-@contextmanager
-def stop_on_signals() -> Iterator[threading.Event]:
-    """An event set by SIGINT and SIGTERM while the block runs.
-
-    Python's default SIGINT handler raises KeyboardInterrupt wherever the interpreter is, and
-    inside a compiled kernel call that surfaces as a SystemError; a flag checked between steps
-    stops the run at a clean point instead.
-    """
-    stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
-    try:
-        yield stop
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def run_in_process(

@@ -1,0 +1,461 @@
+"""`agent`: one bounded-rational planning process per drone.
+
+    agent --id cf1 --scenario swap-gap [--beta B] [--prior SPEC] [--goal X Y Z] [--seed N]
+          [bus flags]
+
+The agent fetches the world map by query, subscribes to the world state and to its peers'
+plans, holds a liveliness token, and iterates best response against the latest peer plans
+(Algorithm 1 across processes). It publishes its plan after each update and its status
+periodically.
+
+- With the world's ``lockstep`` clock it runs the simultaneous order exactly: a warm-start plan
+  (round 0), then N_IBR rounds, each answering the peers' plans of the previous round, so that a
+  lockstep run reproduces `coordinator launch --in-process --order simultaneous`.
+- With the ``free`` clock it plans continuously against the peers' latest plans, each shifted by
+  its age.
+
+A peer that is not alive, has no plan, or whose plan is older than the horizon is an obstacle
+at its last known position. Bad messages are counted by reason and logged with their sender; they
+never stop the agent. SIGINT or SIGTERM stops it within a second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.planner.best_response import AgentProblem, best_response, plan_rollout
+from agent.planner.episode import shift_plan
+from agent.planner.seeds import agent_rng
+from agent.priors.base import Prior
+from agent.priors.spec import PriorSpecError, build_prior
+from bus_schemas import keys
+from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+from bus_schemas.messages import (
+    AgentStatus,
+    Array,
+    Plan,
+    SchemaError,
+    WorldMap,
+    WorldState,
+    decode,
+    encode,
+)
+from bus_schemas.process import BadMessages, stop_on_signals
+from bus_schemas.session import (
+    BusConfig,
+    BusConfigError,
+    add_bus_arguments,
+    bus_from_args,
+    open_session,
+)
+from sim_world.scenario import ScenarioError, load_scenario
+from sim_world.worldmap import map_limits, map_obstacles, map_weights
+
+log = logging.getLogger("agent")
+
+
+class AgentStartError(RuntimeError):
+    """Raised when the agent cannot start: unknown id, no world map, bad overrides."""
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """Options of `agent`.
+
+    Attributes:
+        id: this agent's id (as in the scenario). scenario: shipped name or TOML path.
+        beta, prior, goal, seed, samples: overrides of the scenario's values.
+        bus: how to reach the bus. exit_when_done: exit when the world says the episode ended.
+        max_rate_hz: free clock: plan at most this often. status_period_s: status interval.
+        map_timeout_s: wait this long for the world map. round_deadline_s: lockstep: wait this
+            long for the peers' plans of a round before answering what has arrived.
+    """
+
+    id: str
+    scenario: str
+    beta: float | None = None
+    prior: str | None = None
+    goal: tuple[float, float, float] | None = None
+    seed: int | None = None
+    samples: int | None = None
+    bus: BusConfig = field(default_factory=BusConfig)
+    exit_when_done: bool = False
+    max_rate_hz: float = 50.0
+    status_period_s: float = 0.5
+    map_timeout_s: float = 60.0
+    round_deadline_s: float = 10.0
+
+
+class _Inbox:
+    """What the callbacks receive: the latest world state, the peers' plans, who is alive."""
+
+    def __init__(self, me: str, horizon: int, bad: BadMessages) -> None:
+        self.me = me
+        self.horizon = horizon
+        self.bad = bad
+        self.cond = threading.Condition()
+        self.state: WorldState | None = None
+        self.latest: dict[str, Plan] = {}
+        self.by_round: dict[tuple[int, int], dict[str, Plan]] = {}
+        self.alive: set[str] = set()
+        self.latency_ms: deque[float] = deque(maxlen=2000)
+
+    def on_state(self, sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), WorldState, key=str(sample.key_expr))
+        except SchemaError as e:
+            self.bad.add(e.kind, "world", str(e))
+            return
+        with self.cond:
+            if self.state is None or st.tick >= self.state.tick or st.done:
+                self.state = st
+            self.cond.notify_all()
+
+    def on_plan(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            sender = keys.agent_of(key)
+        except InvalidAgentIdError as e:
+            self.bad.add("bad-id", key, str(e))
+            return
+        if sender == self.me:
+            return
+        try:
+            plan = decode(sample.payload.to_bytes(), Plan, key=key, horizon=self.horizon)
+        except SchemaError as e:
+            self.bad.add(e.kind, sender, str(e))
+            return
+        if plan.agent_id != sender:
+            self.bad.add("wrong-sender", sender, f"plan from {plan.agent_id!r} on {key!r}")
+            return
+        if plan.stamp_ns:
+            self.latency_ms.append((time.time_ns() - plan.stamp_ns) / 1e6)
+        with self.cond:
+            old = self.latest.get(sender)
+            if old is None or (plan.tick, plan.ibr_round, plan.seq) >= (
+                old.tick,
+                old.ibr_round,
+                old.seq,
+            ):
+                self.latest[sender] = plan
+            self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
+            self.cond.notify_all()
+
+    def on_alive(self, sample) -> None:
+        import zenoh
+
+        try:
+            agent = keys.agent_of(str(sample.key_expr))
+        except InvalidAgentIdError:
+            return
+        with self.cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(agent)
+            else:
+                self.alive.discard(agent)
+            self.cond.notify_all()
+
+    def forget_before(self, tick: int) -> None:
+        with self.cond:
+            for k in [k for k in self.by_round if k[0] < tick]:
+                del self.by_round[k]
+
+
+def fetch_map(session, timeout_s: float, stop: threading.Event, bad: BadMessages) -> WorldMap:
+    """Query the world map until a world answers (or ``timeout_s`` passes)."""
+    t0 = time.monotonic()
+    while not stop.is_set():
+        for reply in session.get(keys.WORLD_MAP, timeout=2.0):
+            if reply.ok is None:
+                continue
+            try:
+                return decode(reply.ok.payload.to_bytes(), WorldMap, key=keys.WORLD_MAP)
+            except SchemaError as e:
+                bad.add(e.kind, "world", str(e))
+        if time.monotonic() - t0 > timeout_s:
+            break
+        stop.wait(0.1)
+    raise AgentStartError(
+        f"no world map on {keys.WORLD_MAP} within {timeout_s:.0f} s: is sim-world running?"
+    )
+
+
+class AgentNode:
+    """The planning loop of one agent around the pure planner core."""
+
+    def __init__(self, cfg: NodeConfig, session, world: WorldMap, prior: Prior, beta: float,
+                 goal: np.ndarray, num_samples: int, seed: int, bad: BadMessages) -> None:  # fmt: skip
+        self.cfg, self.session, self.map = cfg, session, world
+        self.id = cfg.id
+        self.order = [a.id for a in world.agents]
+        self.peers = [a for a in self.order if a != self.id]
+        self.prior, self.beta, self.goal = prior, beta, np.asarray(goal, dtype=np.float64)
+        self.D, self.seed = num_samples, seed
+        self.H = world.horizon_steps
+        self.obstacles, self.limits, self.weights = (
+            map_obstacles(world),
+            map_limits(world),
+            map_weights(world),
+        )
+        self.bad = bad
+        self.inbox = _Inbox(self.id, self.H, bad)
+        self.seq = 0
+        self.A = np.zeros((self.H, 3))
+        self.ess = 0.0
+        self.published: deque[float] = deque(maxlen=500)
+        self.position: np.ndarray | None = None
+        self.tick = -1
+        self.state_name = "waiting"
+
+    # --- bus -------------------------------------------------------------------------------
+    def declare(self):
+        import zenoh
+
+        s = self.session
+        s.declare_subscriber(keys.WORLD_STATE, self.inbox.on_state)
+        s.declare_subscriber(keys.ALL_PLANS, self.inbox.on_plan)
+        s.liveliness().declare_subscriber(keys.ALL_ALIVE, self.inbox.on_alive, history=True)
+        self.plan_pub = s.declare_publisher(keys.plan(self.id), encoding="application/msgpack",
+                                            congestion_control=zenoh.CongestionControl.BLOCK
+                                            if self.map.clock == "lockstep" else zenoh.CongestionControl.DROP,
+                                            express=True)  # fmt: skip
+        self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
+        # The token goes last: whoever sees it alive can rely on the subscriptions above.
+        self.token = s.liveliness().declare_token(keys.alive(self.id))
+
+    def publish_plan(
+        self, tick: int, ibr_round: int, actions: np.ndarray, positions: np.ndarray
+    ) -> None:
+        msg = Plan(agent_id=self.id, seq=self.seq, tick=tick, dt_s=self.limits.dt_s,
+                   actions=Array.of(actions), positions=Array.of(positions), beta=self.beta,
+                   prior_id=self.prior.prior_id, ibr_round=ibr_round, ess=self.ess,
+                   stamp_ns=time.time_ns())  # fmt: skip
+        self.plan_pub.put(encode(msg))
+        self.seq += 1
+        self.published.append(time.monotonic())
+
+    def publish_status(self) -> None:
+        now = time.monotonic()
+        recent = [t for t in self.published if now - t <= 2.0]
+        rate = (
+            (len(recent) - 1) / (recent[-1] - recent[0])
+            if len(recent) > 1 and recent[-1] > recent[0]
+            else 0.0
+        )
+        lat = np.array(self.inbox.latency_ms) if self.inbox.latency_ms else None
+        spec = self.prior.prior_id
+        msg = AgentStatus(
+            agent_id=self.id, seq=self.seq, stamp_ns=time.time_ns(), state=self.state_name,
+            beta=self.beta, prior_id=spec, prior_kind=spec.split(":")[0],
+            prior_sigma=getattr(self.prior, "sigma_mps", None), model_sha256=getattr(self.prior, "model_sha256", None),
+            goal=tuple(float(g) for g in self.goal),
+            position=None if self.position is None else tuple(float(p) for p in self.position),
+            tick=self.tick, plan_seq=self.seq - 1, plan_rate_hz=rate, ess=self.ess,
+            peer_latency_p50_ms=None if lat is None else float(np.percentile(lat, 50)),
+            peer_latency_p99_ms=None if lat is None else float(np.percentile(lat, 99)),
+            bad_messages=self.bad.snapshot(),
+        )  # fmt: skip
+        self.status_pub.put(encode(msg))
+
+    # --- planning --------------------------------------------------------------------------
+    def _positions_of(self, st: WorldState) -> dict[str, np.ndarray]:
+        return {d.id: np.array(d.position, dtype=np.float64) for d in st.drones}
+
+    def _peer_array(self, st_pos: dict[str, np.ndarray], plans: dict[str, Plan], tick: int,
+                    alive: set[str]) -> np.ndarray:  # fmt: skip
+        """(P, H, 3) predictions in map order: fresh plans shifted by age, else a fixed obstacle."""
+        out = np.empty((len(self.peers), self.H, 3))
+        for j, peer in enumerate(self.peers):
+            p = plans.get(peer)
+            age = tick - p.tick if p is not None else -1
+            if p is not None and peer in alive and 0 <= age < self.H:
+                pos = p.positions.to_numpy("positions", (self.H, 3))
+                out[j, : self.H - age] = pos[age:]
+                out[j, self.H - age :] = pos[-1]
+            else:
+                out[j] = st_pos.get(peer, np.full(3, 1e6))
+        return np.ascontiguousarray(out) if self.peers else np.zeros((0, self.H, 3))
+
+    def _update(self, x: np.ndarray, peers: np.ndarray, rng: np.random.Generator) -> None:
+        problem = AgentProblem(x0=x, goal=self.goal, obstacles=self.obstacles, limits=self.limits,
+                               weights=self.weights, peers=peers)  # fmt: skip
+        for _ in range(self.map.updates_per_round):
+            res = best_response(self.A, problem, self.prior, self.beta, self.D, rng)
+            self.A = res.A_bar
+            self.ess = res.ess
+
+    def _wait_state(self, stop: threading.Event, after_tick: int) -> WorldState | None:
+        next_status = time.monotonic()
+        with self.inbox.cond:
+            while not stop.is_set():
+                st = self.inbox.state
+                if st is not None and (st.tick > after_tick or st.done):
+                    return st
+                self.inbox.cond.wait(0.05)
+                if time.monotonic() >= next_status:
+                    self.inbox.cond.release()
+                    try:
+                        self.publish_status()
+                    finally:
+                        self.inbox.cond.acquire()
+                    next_status = time.monotonic() + self.cfg.status_period_s
+        return None
+
+    def run(self, stop: threading.Event) -> None:
+        self.declare()
+        last_status = 0.0
+        last_tick = -1
+        plan_tick = -1
+        rng = None
+        min_period = 1.0 / self.cfg.max_rate_hz if self.cfg.max_rate_hz > 0 else 0.0
+        while not stop.is_set():
+            st = self._wait_state(stop, last_tick if self.map.clock == "lockstep" else -1)
+            if st is None:
+                break
+            if st.done:
+                self.state_name = "stopped"
+                self.publish_status()
+                if self.cfg.exit_when_done:
+                    break
+                stop.wait(0.2)
+                continue
+            self.state_name = "planning"
+            st_pos = self._positions_of(st)
+            if self.id not in st_pos:
+                stop.wait(0.1)
+                continue
+            x = st_pos[self.id]
+            self.position, self.tick = x, st.tick
+            t = st.tick
+            if t != plan_tick:  # a new tick: warm start from the shifted plan, fresh draws
+                for _ in range(max(0, t - plan_tick) if plan_tick >= 0 else 0):
+                    self.A = shift_plan(self.A)
+                plan_tick = t
+                rng = agent_rng(self.seed, self.id, t)
+                ibr_round = 0
+            if self.map.clock == "lockstep":
+                self._lockstep_tick(stop, t, x, st_pos, rng)
+                last_tick = t
+                self.inbox.forget_before(t)
+            else:
+                t_start = time.monotonic()
+                with self.inbox.cond:
+                    plans, alive = dict(self.inbox.latest), set(self.inbox.alive)
+                self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
+                ibr_round += 1
+                actions, positions = plan_rollout(x, self.A, self.prior, self.goal, self.limits)
+                self.publish_plan(t, ibr_round, actions, positions)
+                stop.wait(max(0.0, min_period - (time.monotonic() - t_start)))
+            if time.monotonic() - last_status >= self.cfg.status_period_s:
+                self.publish_status()
+                last_status = time.monotonic()
+
+    def _lockstep_tick(
+        self, stop, t: int, x: np.ndarray, st_pos: dict[str, np.ndarray], rng
+    ) -> None:
+        """Round 0 (the warm start), then N_IBR rounds against the previous round's plans."""
+        actions, positions = plan_rollout(x, self.A, self.prior, self.goal, self.limits)
+        self.publish_plan(t, 0, actions, positions)
+        for r in range(1, self.map.ibr_rounds + 1):
+            deadline = time.monotonic() + self.cfg.round_deadline_s
+            with self.inbox.cond:
+                while not stop.is_set():
+                    got = self.inbox.by_round.get((t, r - 1), {})
+                    missing = [p for p in self.peers if p in self.inbox.alive and p not in got]
+                    if not missing or time.monotonic() > deadline:
+                        if missing:
+                            log.warning(
+                                "tick %d round %d: no plan from %s; they count as obstacles",
+                                t,
+                                r,
+                                missing,
+                            )
+                        break
+                    self.inbox.cond.wait(0.05)
+                got = dict(self.inbox.by_round.get((t, r - 1), {}))
+                alive = set(self.inbox.alive)
+            if stop.is_set():
+                return
+            self._update(x, self._peer_array(st_pos, got, t, alive), rng)
+            actions, positions = plan_rollout(x, self.A, self.prior, self.goal, self.limits)
+            self.publish_plan(t, r, actions, positions)
+
+
+def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
+    """Start the agent on the bus and plan until ``stop`` (or the end, with exit_when_done)."""
+    validate_agent_id(cfg.id)
+    scenario = load_scenario(cfg.scenario)
+    mine = {a.id: a for a in scenario.agents}.get(cfg.id)
+    if mine is None:
+        raise AgentStartError(
+            f"agent {cfg.id!r} is not in scenario {scenario.name!r} (agents: {', '.join(scenario.ids)})"
+        )
+    try:
+        prior = build_prior(cfg.prior if cfg.prior is not None else mine.prior)
+    except PriorSpecError as e:
+        raise AgentStartError(f"--prior: {e}") from None
+    beta = mine.beta if cfg.beta is None else cfg.beta
+    goal = np.array(cfg.goal if cfg.goal is not None else mine.goal, dtype=np.float64)
+    seed = scenario.episode.seed if cfg.seed is None else cfg.seed
+    D = mine.num_samples if cfg.samples is None else cfg.samples
+    bad = BadMessages(log)
+    with open_session(cfg.bus) as session:
+        world = fetch_map(session, cfg.map_timeout_s, stop, bad)
+        if cfg.id not in [a.id for a in world.agents]:
+            raise AgentStartError(f"agent {cfg.id!r} is not in the world's map ({world.scenario})")
+        node = AgentNode(cfg, session, world, prior, beta, goal, D, seed, bad)
+        node.run(stop)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `agent` console script."""
+    p = argparse.ArgumentParser(prog="agent", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--id", required=True, help="this agent's id, as in the scenario")
+    p.add_argument("--scenario", required=True, help="shipped scenario name or TOML path")
+    p.add_argument("--beta", type=float, help="rationality level (overrides the scenario)")
+    p.add_argument("--prior", metavar="SPEC", help="prior spec, e.g. informed:sigma=0.5")
+    p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal [m]")
+    p.add_argument("--seed", type=int, help="run seed (overrides the scenario)")
+    p.add_argument("--samples", type=int, metavar="D", help="samples per update")
+    p.add_argument(
+        "--max-rate-hz", type=float, default=50.0, help="free clock: plan at most this often"
+    )
+    p.add_argument("--exit-when-done", action="store_true", help="exit when the episode ends")
+    p.add_argument("-v", "--verbose", action="store_true", help="log more")
+    add_bus_arguments(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format=f"%(asctime)s agent {args.id} %(levelname)s %(message)s")  # fmt: skip
+    try:
+        if args.beta is not None and not (args.beta >= 0 and np.isfinite(args.beta)):
+            raise AgentStartError(f"--beta must be a finite number >= 0, got {args.beta}")
+        if args.seed is not None and args.seed < 0:
+            raise AgentStartError(f"--seed must be >= 0, got {args.seed}")
+        if args.samples is not None and not 1 <= args.samples <= 1_000_000:
+            raise AgentStartError(f"--samples must be in 1..1000000, got {args.samples}")
+        if args.goal is not None and not np.isfinite(args.goal).all():
+            raise AgentStartError(f"--goal must be finite, got {args.goal}")
+        cfg = NodeConfig(id=args.id, scenario=args.scenario, beta=args.beta, prior=args.prior,
+                         goal=tuple(args.goal) if args.goal else None, seed=args.seed,
+                         samples=args.samples, bus=bus_from_args(args),
+                         exit_when_done=args.exit_when_done, max_rate_hz=args.max_rate_hz)  # fmt: skip
+        with stop_on_signals() as stop:
+            run_agent(cfg, stop)
+    except (AgentStartError, ScenarioError, BusConfigError, InvalidAgentIdError) as e:
+        print(f"agent: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""Process plumbing every bus process shares: clean stops on SIGINT and SIGTERM, and a counter
+for bad messages that logs the sender and the reason without flooding the log."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT and SIGTERM while the block runs.
+
+    Python's default SIGINT handler raises KeyboardInterrupt wherever the interpreter is, and
+    inside a compiled kernel call that surfaces as a SystemError; a flag checked at clean points
+    stops the process there instead.
+    """
+    stop = threading.Event()
+    previous = {
+        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+class BadMessages:
+    """Counts refused messages by reason and logs each sender's first few and then every 100th.
+
+    Thread-safe: Zenoh callbacks run on their own threads.
+    """
+
+    def __init__(self, log: logging.Logger) -> None:
+        self._log = log
+        self._lock = threading.Lock()
+        self.by_reason: Counter[str] = Counter()
+        self._by_sender: Counter[str] = Counter()
+
+    def add(self, reason: str, sender: str, detail: str) -> None:
+        with self._lock:
+            self.by_reason[reason] += 1
+            self._by_sender[sender] += 1
+            n = self._by_sender[sender]
+        if n <= 3 or n % 100 == 0:
+            self._log.warning("bad message #%d from %s (%s): %s", n, sender, reason, detail)
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.by_reason)
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.by_reason.values())

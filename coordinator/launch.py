@@ -1,0 +1,180 @@
+"""`coordinator launch SCENARIO`: the distributed run, one OS process per agent plus the world.
+
+The launcher hosts the embedded bus: a Zenoh router on ``tcp/127.0.0.1:7447`` (``--listen``
+changes it), which the world and the agents join as clients, and which `coordinator status` in
+another terminal finds without flags. It shows progress from the world's state, stops every
+process cleanly on Ctrl-C, and prints the same summary as the in-process mode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from agent.planner.episode import EpisodeResult
+from bus_schemas import keys
+from bus_schemas.messages import SchemaError, WorldState, decode
+from bus_schemas.session import DEFAULT_ENDPOINT, BusConfigError, open_session, router_config
+from coordinator.summary import summarize
+from sim_world.scenario import Scenario
+
+
+class LaunchError(RuntimeError):
+    """Raised when the distributed run cannot start or a process fails; the message says which."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DistributedRun:
+    """What to launch: the scenario argument as given (the children load it too), the scenario
+    with overrides applied, and the overrides to hand on."""
+
+    scenario_arg: str
+    scenario: Scenario
+    lockstep: bool = False
+    endpoint: str = DEFAULT_ENDPOINT
+    seed: int | None = None
+    samples: int | None = None
+    prior: str | None = None
+    beta: float | None = None
+    steps: int | None = None
+    progress: bool = False
+    extra_agent_args: tuple[str, ...] = ()
+
+
+def _child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")  # one process per drone: no BLAS thread pools
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _terminate(procs: list[subprocess.Popen], grace_s: float = 2.0) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    t_end = time.monotonic() + grace_s
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.05, t_end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def record_to_result(record: dict[str, Any], n_agents: int, horizon: int) -> EpisodeResult:
+    """An `EpisodeResult` from a world's run record (plans are not recorded)."""
+    steps = int(record["steps"])
+    return EpisodeResult(
+        positions=np.array(record["positions"], dtype=np.float64).reshape(steps + 1, n_agents, 3),
+        actions=np.array(record["actions"], dtype=np.float64).reshape(steps, n_agents, 3),
+        ess=np.array(record["ess"], dtype=np.float64).reshape(steps, n_agents),
+        plans=np.zeros((steps, n_agents, 0, 3)),
+        reached_step=np.array(record["reached_step"]),
+        steps=steps,
+    )
+
+
+def run_distributed(
+    run: DistributedRun, stop: threading.Event
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Launch the world and one agent process per drone; return (run record, summary).
+
+    Raises:
+        LaunchError: the bus cannot be opened, or the world fails.
+    """
+    s = run.scenario
+    clock = "lockstep" if run.lockstep else "free"
+    with tempfile.TemporaryDirectory(prefix="ibr-run-") as tmp:
+        tmpdir = Path(tmp)
+        record_path = tmpdir / "run.json"
+        try:
+            router = open_session(router_config(run.endpoint))
+        except BusConfigError as e:
+            raise LaunchError(
+                f"{e}\n(is another run using {run.endpoint}? pass --listen tcp/127.0.0.1:PORT)"
+            ) from None
+        with router:
+            ticks = {"tick": 0}
+
+            def on_state(sample) -> None:
+                try:
+                    ticks["tick"] = decode(
+                        sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE
+                    ).tick
+                except SchemaError:
+                    pass
+
+            router.declare_subscriber(keys.WORLD_STATE, on_state)
+            bus = ["--mode", "client", "--connect", run.endpoint]
+            world_cmd = [sys.executable, "-m", "sim_world.process", "--scenario", run.scenario_arg,
+                         "--clock", clock, "--record", str(record_path), *bus]  # fmt: skip
+            if run.steps is not None:
+                world_cmd += ["--steps", str(run.steps)]
+            overrides: list[str] = []
+            for flag, value in (("--seed", run.seed), ("--samples", run.samples), ("--prior", run.prior),
+                                ("--beta", run.beta)):  # fmt: skip
+                if value is not None:
+                    overrides += [flag, str(value)]
+            logs = {}
+            procs: list[subprocess.Popen] = []
+            t0 = time.monotonic()
+            try:
+                for name, cmd in [("world", world_cmd)] + [
+                    (a, [sys.executable, "-m", "agent.node", "--id", a, "--scenario", run.scenario_arg,
+                         "--exit-when-done", *overrides, *run.extra_agent_args, *bus]) for a in s.ids
+                ]:  # fmt: skip
+                    logs[name] = open(tmpdir / f"{name}.log", "w")  # noqa: SIM115 - closed below
+                    procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=logs[name],
+                                                  stdin=subprocess.DEVNULL, env=_child_env()))  # fmt: skip
+                world = procs[0]
+                bar = tqdm(total=s.episode.steps, desc=f"{s.name} ({clock})", unit="tick",
+                           disable=not run.progress, leave=False, file=sys.stderr)  # fmt: skip
+                shown = 0
+                while world.poll() is None and not stop.is_set():
+                    if ticks["tick"] > shown:
+                        bar.update(ticks["tick"] - shown)
+                        shown = ticks["tick"]
+                    stop.wait(0.05)
+                bar.close()
+                if stop.is_set():
+                    _terminate(procs)
+                    raise KeyboardInterrupt
+                t_end = time.monotonic() + 5.0
+                for p in procs[1:]:
+                    try:
+                        p.wait(timeout=max(0.05, t_end - time.monotonic()))
+                    except subprocess.TimeoutExpired:
+                        pass
+            finally:
+                _terminate(procs)
+                for f in logs.values():
+                    f.close()
+            wall = time.monotonic() - t0
+            if world.returncode != 0 or not record_path.exists():
+                tail = (tmpdir / "world.log").read_text()[-2000:]
+                raise LaunchError(f"sim-world exited with code {world.returncode}:\n{tail}")
+            record = json.loads(record_path.read_text())
+            agent_errors = {}
+            for a, p in zip(s.ids, procs[1:], strict=True):
+                if p.returncode not in (0, -15, 130):
+                    agent_errors[a] = (tmpdir / f"{a}.log").read_text()[-1000:]
+    result = record_to_result(record, len(s.ids), s.episode.horizon_steps)
+    summary = summarize(s, result, mode=f"distributed-{clock}", wall_time_s=wall)
+    summary["end_reason"] = record["reason"]
+    summary["lost_agents"] = record["lost_at_step"]
+    summary["world_bad_messages"] = record["bad_messages"]
+    summary["agent_errors"] = agent_errors
+    for a in summary["agents"]:
+        a["lost_at_step"] = record["lost_at_step"].get(a["id"])
+    return record, summary
