@@ -192,8 +192,18 @@ def fetch_map(session, timeout_s: float, stop: threading.Event, bad: BadMessages
 class AgentNode:
     """The planning loop of one agent around the pure planner core."""
 
-    def __init__(self, cfg: NodeConfig, session, world: WorldMap, prior: Prior, beta: float,
-                 goal: np.ndarray, num_samples: int, seed: int, bad: BadMessages) -> None:  # fmt: skip
+    def __init__(
+        self,
+        cfg: NodeConfig,
+        session,
+        world: WorldMap,
+        prior: Prior,
+        beta: float,
+        goal: np.ndarray,
+        num_samples: int,
+        seed: int,
+        bad: BadMessages,
+    ) -> None:
         self.cfg, self.session, self.map = cfg, session, world
         self.id = cfg.id
         self.order = [a.id for a in world.agents]
@@ -224,10 +234,14 @@ class AgentNode:
         s.declare_subscriber(keys.WORLD_STATE, self.inbox.on_state)
         s.declare_subscriber(keys.ALL_PLANS, self.inbox.on_plan)
         s.liveliness().declare_subscriber(keys.ALL_ALIVE, self.inbox.on_alive, history=True)
-        self.plan_pub = s.declare_publisher(keys.plan(self.id), encoding="application/msgpack",
-                                            congestion_control=zenoh.CongestionControl.BLOCK
-                                            if self.map.clock == "lockstep" else zenoh.CongestionControl.DROP,
-                                            express=True)  # fmt: skip
+        self.plan_pub = s.declare_publisher(
+            keys.plan(self.id),
+            encoding="application/msgpack",
+            congestion_control=zenoh.CongestionControl.BLOCK
+            if self.map.clock == "lockstep"
+            else zenoh.CongestionControl.DROP,
+            express=True,
+        )
         self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
         # The token goes last: whoever sees it alive can rely on the subscriptions above.
         self.token = s.liveliness().declare_token(keys.alive(self.id))
@@ -235,10 +249,19 @@ class AgentNode:
     def publish_plan(
         self, tick: int, ibr_round: int, actions: np.ndarray, positions: np.ndarray
     ) -> None:
-        msg = Plan(agent_id=self.id, seq=self.seq, tick=tick, dt_s=self.limits.dt_s,
-                   actions=Array.of(actions), positions=Array.of(positions), beta=self.beta,
-                   prior_id=self.prior.prior_id, ibr_round=ibr_round, ess=self.ess,
-                   stamp_ns=time.time_ns())  # fmt: skip
+        msg = Plan(
+            agent_id=self.id,
+            seq=self.seq,
+            tick=tick,
+            dt_s=self.limits.dt_s,
+            actions=Array.of(actions),
+            positions=Array.of(positions),
+            beta=self.beta,
+            prior_id=self.prior.prior_id,
+            ibr_round=ibr_round,
+            ess=self.ess,
+            stamp_ns=time.time_ns(),
+        )
         self.plan_pub.put(encode(msg))
         self.seq += 1
         self.published.append(time.monotonic())
@@ -254,24 +277,34 @@ class AgentNode:
         lat = np.array(self.inbox.latency_ms) if self.inbox.latency_ms else None
         spec = self.prior.prior_id
         msg = AgentStatus(
-            agent_id=self.id, seq=self.seq, stamp_ns=time.time_ns(), state=self.state_name,
-            beta=self.beta, prior_id=spec, prior_kind=spec.split(":")[0],
-            prior_sigma=getattr(self.prior, "sigma_mps", None), model_sha256=getattr(self.prior, "model_sha256", None),
+            agent_id=self.id,
+            seq=self.seq,
+            stamp_ns=time.time_ns(),
+            state=self.state_name,
+            beta=self.beta,
+            prior_id=spec,
+            prior_kind=spec.split(":")[0],
+            prior_sigma=getattr(self.prior, "sigma_mps", None),
+            model_sha256=getattr(self.prior, "model_sha256", None),
             goal=tuple(float(g) for g in self.goal),
             position=None if self.position is None else tuple(float(p) for p in self.position),
-            tick=self.tick, plan_seq=self.seq - 1, plan_rate_hz=rate, ess=self.ess,
+            tick=self.tick,
+            plan_seq=self.seq - 1,
+            plan_rate_hz=rate,
+            ess=self.ess,
             peer_latency_p50_ms=None if lat is None else float(np.percentile(lat, 50)),
             peer_latency_p99_ms=None if lat is None else float(np.percentile(lat, 99)),
             bad_messages=self.bad.snapshot(),
-        )  # fmt: skip
+        )
         self.status_pub.put(encode(msg))
 
     # --- planning --------------------------------------------------------------------------
     def _positions_of(self, st: WorldState) -> dict[str, np.ndarray]:
         return {d.id: np.array(d.position, dtype=np.float64) for d in st.drones}
 
-    def _peer_array(self, st_pos: dict[str, np.ndarray], plans: dict[str, Plan], tick: int,
-                    alive: set[str]) -> np.ndarray:  # fmt: skip
+    def _peer_array(
+        self, st_pos: dict[str, np.ndarray], plans: dict[str, Plan], tick: int, alive: set[str]
+    ) -> np.ndarray:
         """(P, H, 3) predictions in map order: fresh plans shifted by age, else a fixed obstacle."""
         out = np.empty((len(self.peers), self.H, 3))
         for j, peer in enumerate(self.peers):
@@ -286,8 +319,14 @@ class AgentNode:
         return np.ascontiguousarray(out) if self.peers else np.zeros((0, self.H, 3))
 
     def _update(self, x: np.ndarray, peers: np.ndarray, rng: np.random.Generator) -> None:
-        problem = AgentProblem(x0=x, goal=self.goal, obstacles=self.obstacles, limits=self.limits,
-                               weights=self.weights, peers=peers)  # fmt: skip
+        problem = AgentProblem(
+            x0=x,
+            goal=self.goal,
+            obstacles=self.obstacles,
+            limits=self.limits,
+            weights=self.weights,
+            peers=peers,
+        )
         for _ in range(self.map.updates_per_round):
             res = best_response(self.A, problem, self.prior, self.beta, self.D, rng)
             self.A = res.A_bar
@@ -397,7 +436,8 @@ def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
     mine = {a.id: a for a in scenario.agents}.get(cfg.id)
     if mine is None:
         raise AgentStartError(
-            f"agent {cfg.id!r} is not in scenario {scenario.name!r} (agents: {', '.join(scenario.ids)})"
+            f"agent {cfg.id!r} is not in scenario {scenario.name!r} "
+            f"(agents: {', '.join(scenario.ids)})"
         )
     try:
         prior = build_prior(cfg.prior if cfg.prior is not None else mine.prior)
@@ -418,8 +458,9 @@ def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `agent` console script."""
-    p = argparse.ArgumentParser(prog="agent", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="agent", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--id", required=True, help="this agent's id, as in the scenario")
     p.add_argument("--scenario", required=True, help="shipped scenario name or TOML path")
     p.add_argument("--beta", type=float, help="rationality level (overrides the scenario)")
@@ -434,8 +475,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format=f"%(asctime)s agent {args.id} %(levelname)s %(message)s")  # fmt: skip
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format=f"%(asctime)s agent {args.id} %(levelname)s %(message)s",
+    )
     try:
         if args.beta is not None and not (args.beta >= 0 and np.isfinite(args.beta)):
             raise AgentStartError(f"--beta must be a finite number >= 0, got {args.beta}")
@@ -445,10 +488,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise AgentStartError(f"--samples must be in 1..1000000, got {args.samples}")
         if args.goal is not None and not np.isfinite(args.goal).all():
             raise AgentStartError(f"--goal must be finite, got {args.goal}")
-        cfg = NodeConfig(id=args.id, scenario=args.scenario, beta=args.beta, prior=args.prior,
-                         goal=tuple(args.goal) if args.goal else None, seed=args.seed,
-                         samples=args.samples, bus=bus_from_args(args),
-                         exit_when_done=args.exit_when_done, max_rate_hz=args.max_rate_hz)  # fmt: skip
+        cfg = NodeConfig(
+            id=args.id,
+            scenario=args.scenario,
+            beta=args.beta,
+            prior=args.prior,
+            goal=tuple(args.goal) if args.goal else None,
+            seed=args.seed,
+            samples=args.samples,
+            bus=bus_from_args(args),
+            exit_when_done=args.exit_when_done,
+            max_rate_hz=args.max_rate_hz,
+        )
         with stop_on_signals() as stop:
             run_agent(cfg, stop)
     except (AgentStartError, ScenarioError, BusConfigError, InvalidAgentIdError) as e:

@@ -71,7 +71,8 @@ class Array(msgspec.Struct, forbid_unknown_fields=True):
         n = math.prod(self.shape)
         if len(self.data) != n * dt.itemsize:
             raise ValueError(
-                f"{name} holds {len(self.data)} bytes, expected {n * dt.itemsize} for shape {tuple(self.shape)}"
+                f"{name} holds {len(self.data)} bytes, expected {n * dt.itemsize} "
+                f"for shape {tuple(self.shape)}"
             )
         a = np.frombuffer(self.data, dtype=dt).reshape(self.shape).astype(np.float64)
         if not np.isfinite(a).all():
@@ -259,7 +260,8 @@ def _check(msg: _Msg, horizon: int | None) -> None:
         validate_agent_id(msg.agent_id)
         if horizon is not None and msg.actions.shape != [horizon, 3]:
             raise ValueError(
-                f"actions has shape {tuple(msg.actions.shape)}, expected ({horizon}, 3) for horizon {horizon}"
+                f"actions has shape {tuple(msg.actions.shape)}, expected ({horizon}, 3) "
+                f"for horizon {horizon}"
             )
         acts = msg.actions.to_numpy("actions", (None, 3))
         H = acts.shape[0]
@@ -309,8 +311,11 @@ def decode(
     where = f"{name} on '{key}'"
     data = bytes(data)
     if len(data) > MAX_MESSAGE_BYTES:
-        raise SchemaError(f"{where}: {len(data)} bytes, over the {MAX_MESSAGE_BYTES} byte cap",
-                          key=key, kind="oversize")  # fmt: skip
+        raise SchemaError(
+            f"{where}: {len(data)} bytes, over the {MAX_MESSAGE_BYTES} byte cap",
+            key=key,
+            kind="oversize",
+        )
     try:
         msg = _decoders[msg_type].decode(data)
     except msgspec.ValidationError as e:
@@ -320,16 +325,27 @@ def decode(
         except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):
             v = SCHEMA_VERSION
         if v != SCHEMA_VERSION:
-            raise SchemaError(f"{where}: schema version {v!r}, this build reads {SCHEMA_VERSION}",
-                              key=key, field="v", kind="version") from None  # fmt: skip
+            raise SchemaError(
+                f"{where}: schema version {v!r}, this build reads {SCHEMA_VERSION}",
+                key=key,
+                field="v",
+                kind="version",
+            ) from None
         field = text.rsplit(" - at `$.", 1)[-1].rstrip("`") if " - at `$." in text else ""
         raise SchemaError(f"{where}: {text}", key=key, field=field, kind="invalid") from None
     except (msgspec.DecodeError, RecursionError, ValueError, TypeError, OverflowError) as e:
-        raise SchemaError(f"{where}: not a msgpack {name} ({type(e).__name__}: {e})"[:400],
-                          key=key, kind="malformed") from None  # fmt: skip
+        raise SchemaError(
+            f"{where}: not a msgpack {name} ({type(e).__name__}: {e})"[:400],
+            key=key,
+            kind="malformed",
+        ) from None
     if msg.v != SCHEMA_VERSION:
-        raise SchemaError(f"{where}: schema version {msg.v}, this build reads {SCHEMA_VERSION}",
-                          key=key, field="v", kind="version")  # fmt: skip
+        raise SchemaError(
+            f"{where}: schema version {msg.v}, this build reads {SCHEMA_VERSION}",
+            key=key,
+            field="v",
+            kind="version",
+        )
     try:
         _check(msg, horizon)
     except InvalidAgentIdError as e:

@@ -50,8 +50,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """The shared bus flags."""
     g = parser.add_argument_group("bus (Zenoh)")
     g.add_argument("--mode", choices=MODES, default="client", help="Zenoh mode (default: client)")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT})")  # fmt: skip
+    g.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT})",
+    )
     g.add_argument(
         "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on, repeatable"
     )
@@ -68,8 +72,9 @@ def bus_from_args(args: argparse.Namespace) -> BusConfig:
             raise BusConfigError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447")
     if args.config is not None and not args.config.is_file():
         raise BusConfigError(f"--config: {args.config}: no such file")
-    return BusConfig(mode=args.mode, connect=connect, listen=tuple(args.listen or ()),
-                     config_file=args.config)  # fmt: skip
+    return BusConfig(
+        mode=args.mode, connect=connect, listen=tuple(args.listen or ()), config_file=args.config
+    )
 
 
 def bus_to_args(bus: BusConfig) -> list[str]:
@@ -116,5 +121,7 @@ def open_session(bus: BusConfig):
     try:
         return zenoh.open(zenoh_config(bus))
     except zenoh.ZError as e:
-        raise BusConfigError(f"cannot open the Zenoh session ({bus.mode}, connect "
-                             f"{list(bus.connect)}, listen {list(bus.listen)}): {e}") from None  # fmt: skip
+        raise BusConfigError(
+            f"cannot open the Zenoh session ({bus.mode}, connect "
+            f"{list(bus.connect)}, listen {list(bus.listen)}): {e}"
+        ) from None

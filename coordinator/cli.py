@@ -97,10 +97,15 @@ def launch(cfg: LaunchConfig) -> int:
                 run = DistributedRun(
                     scenario_arg=cfg.scenario,
                     scenario=scenario.with_overrides(order="simultaneous"),
-                    lockstep=cfg.lockstep, endpoint=cfg.listen, seed=cfg.seed,
-                    samples=cfg.samples, prior=cfg.prior, beta=cfg.beta, steps=cfg.steps,
+                    lockstep=cfg.lockstep,
+                    endpoint=cfg.listen,
+                    seed=cfg.seed,
+                    samples=cfg.samples,
+                    prior=cfg.prior,
+                    beta=cfg.beta,
+                    steps=cfg.steps,
                     progress=cfg.progress,
-                )  # fmt: skip
+                )
                 try:
                     _, summary = run_distributed(run, stop)
                 except LaunchError as e:

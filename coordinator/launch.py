@@ -117,13 +117,27 @@ def run_distributed(
 
             router.declare_subscriber(keys.WORLD_STATE, on_state)
             bus = ["--mode", "client", "--connect", run.endpoint]
-            world_cmd = [sys.executable, "-m", "sim_world.process", "--scenario", run.scenario_arg,
-                         "--clock", clock, "--record", str(record_path), *bus]  # fmt: skip
+            world_cmd = [
+                sys.executable,
+                "-m",
+                "sim_world.process",
+                "--scenario",
+                run.scenario_arg,
+                "--clock",
+                clock,
+                "--record",
+                str(record_path),
+                *bus,
+            ]
             if run.steps is not None:
                 world_cmd += ["--steps", str(run.steps)]
             overrides: list[str] = []
-            for flag, value in (("--seed", run.seed), ("--samples", run.samples), ("--prior", run.prior),
-                                ("--beta", run.beta)):  # fmt: skip
+            for flag, value in (
+                ("--seed", run.seed),
+                ("--samples", run.samples),
+                ("--prior", run.prior),
+                ("--beta", run.beta),
+            ):
                 if value is not None:
                     overrides += [flag, str(value)]
             logs = {}
@@ -131,15 +145,43 @@ def run_distributed(
             t0 = time.monotonic()
             try:
                 for name, cmd in [("world", world_cmd)] + [
-                    (a, [sys.executable, "-m", "agent.node", "--id", a, "--scenario", run.scenario_arg,
-                         "--exit-when-done", *overrides, *run.extra_agent_args, *bus]) for a in s.ids
-                ]:  # fmt: skip
-                    logs[name] = open(tmpdir / f"{name}.log", "w")  # noqa: SIM115 - closed below
-                    procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=logs[name],
-                                                  stdin=subprocess.DEVNULL, env=_child_env()))  # fmt: skip
+                    (
+                        a,
+                        [
+                            sys.executable,
+                            "-m",
+                            "agent.node",
+                            "--id",
+                            a,
+                            "--scenario",
+                            run.scenario_arg,
+                            "--exit-when-done",
+                            *overrides,
+                            *run.extra_agent_args,
+                            *bus,
+                        ],
+                    )
+                    for a in s.ids
+                ]:
+                    logs[name] = open(tmpdir / f"{name}.log", "w")
+                    procs.append(
+                        subprocess.Popen(
+                            cmd,
+                            stdout=subprocess.DEVNULL,
+                            stderr=logs[name],
+                            stdin=subprocess.DEVNULL,
+                            env=_child_env(),
+                        )
+                    )
                 world = procs[0]
-                bar = tqdm(total=s.episode.steps, desc=f"{s.name} ({clock})", unit="tick",
-                           disable=not run.progress, leave=False, file=sys.stderr)  # fmt: skip
+                bar = tqdm(
+                    total=s.episode.steps,
+                    desc=f"{s.name} ({clock})",
+                    unit="tick",
+                    disable=not run.progress,
+                    leave=False,
+                    file=sys.stderr,
+                )
                 shown = 0
                 while world.poll() is None and not stop.is_set():
                     if ticks["tick"] > shown:

@@ -54,8 +54,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             s = s0.with_overrides(num_samples=D, prior="informed:sigma=0.5")
             for mode in ("residual", "literal"):
                 r = score_policy(s, seeds, baselines=bl_env, mean_update=mode)
-                coll = np.mean([evaluate_trajectory(world, fly(s, sd, mean_update=mode), s.goals())
-                                .collision_steps.sum() for sd in seeds])  # fmt: skip
+                coll = np.mean(
+                    [
+                        evaluate_trajectory(
+                            world, fly(s, sd, mean_update=mode), s.goals()
+                        ).collision_steps.sum()
+                        for sd in seeds
+                    ]
+                )
                 score = f"{r.score:.3f} [{r.ci_low:.2f}, {r.ci_high:.2f}]"
                 print(f"{env:<6} {D:>4} {mode:<10} {score:>22} {coll:>20.1f}")
                 bar.update(1)

@@ -132,8 +132,9 @@ class _Alive:
             return set(self.ids)
 
 
-def _step_drones(x: np.ndarray, plans: dict[str, Plan], ids: list[str], tick: int, scenario: Scenario
-                 ) -> tuple[np.ndarray, np.ndarray, list[float]]:  # fmt: skip
+def _step_drones(
+    x: np.ndarray, plans: dict[str, Plan], ids: list[str], tick: int, scenario: Scenario
+) -> tuple[np.ndarray, np.ndarray, list[float]]:
     """Apply each drone's latest plan, shifted by its age; hold without a fresh one."""
     H = scenario.episode.horizon_steps
     a = np.zeros_like(x)
@@ -179,8 +180,12 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
         session.declare_queryable(keys.WORLD_MAP, serve_map)
         session.declare_subscriber(keys.ALL_PLANS, plans.on_sample)
         session.liveliness().declare_subscriber(keys.ALL_ALIVE, alive.on_sample, history=True)
-        pub = session.declare_publisher(keys.WORLD_STATE, encoding="application/msgpack",
-                                        congestion_control=lock_block, express=True)  # fmt: skip
+        pub = session.declare_publisher(
+            keys.WORLD_STATE,
+            encoding="application/msgpack",
+            congestion_control=lock_block,
+            express=True,
+        )
         t_wait = time.monotonic()
         while not stop.is_set() and not set(ids) <= alive.snapshot():
             if time.monotonic() - t_wait > cfg.start_timeout_s:
@@ -203,11 +208,28 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
 
         def state(tick: int, done: bool = False, why: str = "") -> bytes:
             live = alive.snapshot()
-            drones = [DroneState(id=a, position=tuple(x[i].tolist()), velocity=tuple(v[i].tolist()),
-                                 collided=bool(collided[i]), reached=bool(reached[i] >= 0),
-                                 alive=a in live) for i, a in enumerate(ids)]  # fmt: skip
-            return encode(WorldState(tick=tick, t_s=tick * scenario.limits.dt_s, stamp_ns=time.time_ns(),
-                                     clock=cfg.clock, drones=drones, done=done, reason=why))  # fmt: skip
+            drones = [
+                DroneState(
+                    id=a,
+                    position=tuple(x[i].tolist()),
+                    velocity=tuple(v[i].tolist()),
+                    collided=bool(collided[i]),
+                    reached=bool(reached[i] >= 0),
+                    alive=a in live,
+                )
+                for i, a in enumerate(ids)
+            ]
+            return encode(
+                WorldState(
+                    tick=tick,
+                    t_s=tick * scenario.limits.dt_s,
+                    stamp_ns=time.time_ns(),
+                    clock=cfg.clock,
+                    drones=drones,
+                    done=done,
+                    reason=why,
+                )
+            )
 
         while not stop.is_set():
             pub.put(state(tick))
@@ -279,19 +301,27 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
             reason = "interrupted"
         pub.put(state(tick, done=True, why=reason))
         time.sleep(0.05)  # let the last state leave before the session closes
-    record.update({
-        "steps": len(acts), "reason": reason, "positions": np.array(traj).tolist(),
-        "actions": np.array(acts).reshape(-1, len(ids), 3).tolist(), "ess": ess_log,
-        "reached_step": reached.tolist(), "lost_at_step": lost_at,
-        "bad_messages": bad.snapshot(), "wall_time_s": time.monotonic() - t0,
-    })  # fmt: skip
+    record.update(
+        {
+            "steps": len(acts),
+            "reason": reason,
+            "positions": np.array(traj).tolist(),
+            "actions": np.array(acts).reshape(-1, len(ids), 3).tolist(),
+            "ess": ess_log,
+            "reached_step": reached.tolist(),
+            "lost_at_step": lost_at,
+            "bad_messages": bad.snapshot(),
+            "wall_time_s": time.monotonic() - t0,
+        }
+    )
     return record
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `sim-world` console script."""
-    p = argparse.ArgumentParser(prog="sim-world", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="sim-world", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--scenario", required=True, help="shipped scenario name or TOML path")
     p.add_argument("--clock", choices=["free", "lockstep"], default="free", help="see above")
     p.add_argument("--record", type=Path, help="write the run record (JSON) here")
@@ -303,12 +333,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s sim-world %(levelname)s %(message)s")  # fmt: skip
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s sim-world %(levelname)s %(message)s",
+    )
     try:
-        cfg = WorldConfig(scenario=args.scenario, clock=args.clock, record=args.record,
-                          deadline_s=args.deadline_s, start_timeout_s=args.start_timeout_s,
-                          steps=args.steps, bus=bus_from_args(args))  # fmt: skip
+        cfg = WorldConfig(
+            scenario=args.scenario,
+            clock=args.clock,
+            record=args.record,
+            deadline_s=args.deadline_s,
+            start_timeout_s=args.start_timeout_s,
+            steps=args.steps,
+            bus=bus_from_args(args),
+        )
         scenario = load_scenario(cfg.scenario).with_overrides(steps=cfg.steps)
         if cfg.record is not None and not cfg.record.parent.is_dir():
             raise ScenarioError(f"--record: folder {str(cfg.record.parent)!r} does not exist")

@@ -20,21 +20,40 @@ def world_map(scenario: Scenario, clock: str) -> WorldMap:
         spheres=[tuple(float(x) for x in s) for s in o.spheres],
         boxes=[tuple(float(x) for x in b) for b in o.boxes],
         drone_radius_m=scenario.drone_radius_m,
-        dt_s=lim.dt_s, horizon_steps=ep.horizon_steps,
-        speed_min_mps=lim.speed_min_mps, speed_max_mps=lim.speed_max_mps,
-        goal_weight=w.goal_weight, collision_weight=w.collision_weight,
-        safety_radius_m=w.safety_radius_m, separation_m=w.separation_m,
-        steps=ep.steps, ibr_rounds=ep.n_ibr, updates_per_round=ep.n_up,
-        goal_tolerance_m=ep.goal_tolerance_m, clock=clock,
-        agents=[AgentEntry(id=a.id, start=tuple(float(x) for x in a.start),
-                           goal=tuple(float(x) for x in a.goal), beta=a.beta, prior=str(a.prior),
-                           num_samples=a.num_samples, group=a.group) for a in scenario.agents],
-    )  # fmt: skip
+        dt_s=lim.dt_s,
+        horizon_steps=ep.horizon_steps,
+        speed_min_mps=lim.speed_min_mps,
+        speed_max_mps=lim.speed_max_mps,
+        goal_weight=w.goal_weight,
+        collision_weight=w.collision_weight,
+        safety_radius_m=w.safety_radius_m,
+        separation_m=w.separation_m,
+        steps=ep.steps,
+        ibr_rounds=ep.n_ibr,
+        updates_per_round=ep.n_up,
+        goal_tolerance_m=ep.goal_tolerance_m,
+        clock=clock,
+        agents=[
+            AgentEntry(
+                id=a.id,
+                start=tuple(float(x) for x in a.start),
+                goal=tuple(float(x) for x in a.goal),
+                beta=a.beta,
+                prior=str(a.prior),
+                num_samples=a.num_samples,
+                group=a.group,
+            )
+            for a in scenario.agents
+        ],
+    )
 
 
 def map_obstacles(m: WorldMap) -> Obstacles:
-    return Obstacles(spheres=np.array(m.spheres).reshape(-1, 4),
-                     boxes=np.array(m.boxes).reshape(-1, 6), bounds=np.array(m.bounds))  # fmt: skip
+    return Obstacles(
+        spheres=np.array(m.spheres).reshape(-1, 4),
+        boxes=np.array(m.boxes).reshape(-1, 6),
+        bounds=np.array(m.bounds),
+    )
 
 
 def map_limits(m: WorldMap) -> Limits:
@@ -42,5 +61,9 @@ def map_limits(m: WorldMap) -> Limits:
 
 
 def map_weights(m: WorldMap) -> UtilityWeights:
-    return UtilityWeights(goal_weight=m.goal_weight, collision_weight=m.collision_weight,
-                          safety_radius_m=m.safety_radius_m, separation_m=m.separation_m)  # fmt: skip
+    return UtilityWeights(
+        goal_weight=m.goal_weight,
+        collision_weight=m.collision_weight,
+        safety_radius_m=m.safety_radius_m,
+        separation_m=m.separation_m,
+    )
