@@ -276,6 +276,8 @@ class AgentNode:
         )
         lat = np.array(self.inbox.latency_ms) if self.inbox.latency_ms else None
         spec = self.prior.prior_id
+        with self.inbox.cond:
+            alive = set(self.inbox.alive)
         msg = AgentStatus(
             agent_id=self.id,
             seq=self.seq,
@@ -294,6 +296,7 @@ class AgentNode:
             ess=self.ess,
             peer_latency_p50_ms=None if lat is None else float(np.percentile(lat, 50)),
             peer_latency_p99_ms=None if lat is None else float(np.percentile(lat, 99)),
+            peers_alive=sorted(alive - {self.id}),
             bad_messages=self.bad.snapshot(),
         )
         self.status_pub.put(encode(msg))
@@ -472,6 +475,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--max-rate-hz", type=float, default=50.0, help="free clock: plan at most this often"
     )
     p.add_argument("--exit-when-done", action="store_true", help="exit when the episode ends")
+    p.add_argument(
+        "--map-timeout-s", type=float, default=60.0, help="wait this long for the world map"
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
     args = p.parse_args(argv)
@@ -498,6 +504,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             samples=args.samples,
             bus=bus_from_args(args),
             exit_when_done=args.exit_when_done,
+            map_timeout_s=args.map_timeout_s,
             max_rate_hz=args.max_rate_hz,
         )
         with stop_on_signals() as stop:

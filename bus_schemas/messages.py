@@ -193,6 +193,7 @@ class AgentStatus(_Msg, kw_only=True):
     ess: float = 0.0
     peer_latency_p50_ms: float | None = None
     peer_latency_p99_ms: float | None = None
+    peers_alive: Annotated[list[Text], msgspec.Meta(max_length=MAX_AGENTS)] = []
     bad_messages: dict[Text, int] = {}
 
 
