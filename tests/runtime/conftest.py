@@ -53,7 +53,7 @@ class Bus:
         return ["--mode", "client", "--connect", self.endpoint]
 
     def start(self, name, module, *args):
-        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
+        log = open(self.tmp / f"{name}.log", "w")
         self.procs[name] = subprocess.Popen(
             [sys.executable, "-m", module, *args, *self.bus_args()],
             stdout=log,
