@@ -49,7 +49,7 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
-from bus_schemas.process import BadMessages, stop_on_signals
+from bus_schemas.process import BadMessages, Receiver, stop_on_signals
 from bus_schemas.session import (
     BusConfig,
     BusConfigError,
@@ -61,6 +61,7 @@ from sim_world.scenario import ScenarioError, load_scenario
 from sim_world.worldmap import map_limits, map_obstacles, map_weights
 
 log = logging.getLogger("agent")
+RING_PLANS = 1024  # newest plans kept when the agent falls behind: 16 rounds of 64 peers
 
 
 class AgentStartError(RuntimeError):
@@ -231,8 +232,16 @@ class AgentNode:
         import zenoh
 
         s = self.session
-        s.declare_subscriber(keys.WORLD_STATE, self.inbox.on_state)
-        s.declare_subscriber(keys.ALL_PLANS, self.inbox.on_plan)
+        # Rings drop the oldest samples when the planner falls behind (bus_schemas.process).
+        states = s.declare_subscriber(keys.WORLD_STATE, zenoh.handlers.RingChannel(16))
+        # Our own plans need not come back to us through the router.
+        plans = s.declare_subscriber(
+            keys.ALL_PLANS,
+            zenoh.handlers.RingChannel(RING_PLANS),
+            allowed_origin=zenoh.Locality.REMOTE,
+        )
+        Receiver(states, self.inbox.on_state, log, "states").start()
+        Receiver(plans, self.inbox.on_plan, log, "plans").start()
         s.liveliness().declare_subscriber(keys.ALL_ALIVE, self.inbox.on_alive, history=True)
         self.plan_pub = s.declare_publisher(
             keys.plan(self.id),
@@ -507,6 +516,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             map_timeout_s=args.map_timeout_s,
             max_rate_hz=args.max_rate_hz,
         )
+        # Zenoh's callbacks need the GIL to decode peer plans; a short switch interval lets them
+        # in between the planner's steps (the kernels themselves release the GIL).
+        sys.setswitchinterval(0.0001)
         with stop_on_signals() as stop:
             run_agent(cfg, stop)
     except (AgentStartError, ScenarioError, BusConfigError, InvalidAgentIdError) as e:

@@ -58,3 +58,32 @@ class BadMessages:
     def total(self) -> int:
         with self._lock:
             return sum(self.by_reason.values())
+
+
+class Receiver(threading.Thread):
+    """Drains a subscriber declared with ``zenoh.handlers.RingChannel(n)`` on its own thread.
+
+    A ring keeps the newest ``n`` samples and drops older ones, so a receiver that falls behind
+    (a busy planner on a loaded machine) never blocks Zenoh's network thread or builds an
+    unbounded backlog: latency stays bounded and the newest plans win. The thread ends when the
+    session closes. An exception in ``handle`` is logged and the loop goes on.
+    """
+
+    def __init__(self, subscriber, handle, log: logging.Logger, name: str) -> None:
+        super().__init__(name=name, daemon=True)
+        self._sub = subscriber
+        self._handle = handle
+        self._log = log
+
+    def run(self) -> None:
+        import zenoh
+
+        while True:
+            try:
+                sample = self._sub.recv()
+            except zenoh.ZError:
+                return  # the session closed
+            try:
+                self._handle(sample)
+            except Exception:
+                self._log.exception("%s: handler failed; the message is dropped", self.name)

@@ -33,7 +33,7 @@ from agent.planner.dynamics import clip_speed
 from bus_schemas import keys
 from bus_schemas.ids import InvalidAgentIdError
 from bus_schemas.messages import DroneState, Plan, SchemaError, WorldState, decode, encode
-from bus_schemas.process import BadMessages, stop_on_signals
+from bus_schemas.process import BadMessages, Receiver, stop_on_signals
 from bus_schemas.session import (
     BusConfig,
     BusConfigError,
@@ -178,7 +178,8 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
     }
     with open_session(cfg.bus) as session:
         session.declare_queryable(keys.WORLD_MAP, serve_map)
-        session.declare_subscriber(keys.ALL_PLANS, plans.on_sample)
+        ring = session.declare_subscriber(keys.ALL_PLANS, zenoh.handlers.RingChannel(4096))
+        Receiver(ring, plans.on_sample, log, "plans").start()
         session.liveliness().declare_subscriber(keys.ALL_ALIVE, alive.on_sample, history=True)
         pub = session.declare_publisher(
             keys.WORLD_STATE,
@@ -350,6 +351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = load_scenario(cfg.scenario).with_overrides(steps=cfg.steps)
         if cfg.record is not None and not cfg.record.parent.is_dir():
             raise ScenarioError(f"--record: folder {str(cfg.record.parent)!r} does not exist")
+        sys.setswitchinterval(0.0001)  # as in the agent: let Zenoh's callbacks in promptly
         with stop_on_signals() as stop:
             record = run_world(cfg, scenario, stop)
     except (ScenarioError, BusConfigError) as e:

@@ -113,7 +113,7 @@ class MLPWeights:
         return np.ascontiguousarray(Wp, dtype=np.float32), np.ascontiguousarray(c, dtype=np.float32)
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _activate(h, b, relu):
     # Flat loops over contiguous memory, one per activation, so that each vectorises.
     n, m = h.shape
@@ -128,7 +128,7 @@ def _activate(h, b, relu):
                 f[d * m + j] = fast_tanh(f[d * m + j] + b[j])
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _forward(px, py, pz, Wp, c1, W2, b2, W3, b3, clip, relu, h1, h2, out):
     """out (D, 3) = the MLP's actions at positions (px, py, pz) (float64 [m])."""
     D = px.shape[0]
@@ -146,7 +146,7 @@ def _forward(px, py, pz, Wp, c1, W2, b2, W3, b3, clip, relu, h1, h2, out):
             out[d, c] = min(max(out[d, c] + b3[c], -clip), clip)
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def mlp_policy_actions(P, Wp, c1, W2, b2, W3, b3, relu, clip):
     """Policy actions for positions P (N, 3) float64 [m]; returns (N, 3) float64 [m/s]."""
     N = P.shape[0]
@@ -172,7 +172,7 @@ def mlp_policy_actions(P, Wp, c1, W2, b2, W3, b3, relu, clip):
     return out.astype(np.float64)
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def mlp_closed_loop_utilities(
     x0,
     A_bar,

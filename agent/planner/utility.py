@@ -194,7 +194,7 @@ def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc
                 U[d] -= wc + (S2 - d2) * inv_s
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def open_loop_utilities(
     x0, A_bar, dA, goal, spheres, boxes, bounds, peers, dt, vmin, vmax, wg, wc, rs, sep
 ):
@@ -232,7 +232,7 @@ def open_loop_utilities(
     return U
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def positions_utilities(P, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep):
     """Utilities of given rollouts (closed-loop priors roll out outside the kernel).
 

@@ -16,7 +16,7 @@ _LN2 = 0.6931471805599453
 _HALF_PI = 1.5707963267948966
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _uniform_from_bits(raw, half_width, out):
     # Each 64-bit word gives two 32-bit uniforms: 2**-32 resolution is far below any speed
     # that matters, and drawing half as many words halves the cost.
@@ -44,7 +44,7 @@ def uniform(rng: np.random.Generator, half_width: float, shape: tuple[int, ...])
     return _uniform_from_bits(raw, half_width, out)
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _normal_from_bits(raw, sigma, out):
     """Box-Muller: each raw word gives two independent N(0, sigma^2) draws.
 
