@@ -279,7 +279,10 @@ def main(argv: list[str] | None = None) -> int:
     print("\nrunning system (world + N agents, free clock, D=200; cap: the agents' --max-rate-hz)")
     for s in systems:
         cap = "off" if not s["rate_cap_hz"] else f"{s['rate_cap_hz']:g} Hz"
-        rate = f"plans/s per agent median {s['plans_per_s_median']:.1f} (min {s['plans_per_s_min']:.1f})"
+        rate = (
+            f"plans/s per agent median {s['plans_per_s_median']:.1f} "
+            f"(min {s['plans_per_s_min']:.1f})"
+        )
         lat = (
             f"latency p50 {s['latency_p50_ms_median']:.3f} ms, p99 median "
             f"{s['latency_p99_ms_median']:.3f} ms (max {s['latency_p99_ms_max']:.3f})"
