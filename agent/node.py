@@ -49,7 +49,13 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
-from bus_schemas.process import BadMessages, Receiver, stop_on_signals
+from bus_schemas.process import (
+    BadMessages,
+    Receiver,
+    liveliness_change,
+    plan_from_sample,
+    stop_on_signals,
+)
 from bus_schemas.session import (
     BusConfig,
     BusConfigError,
@@ -117,52 +123,32 @@ class _Inbox:
             self.bad.add(e.kind, "world", str(e))
             return
         with self.cond:
-            if self.state is None or st.tick >= self.state.tick or st.done:
-                self.state = st
+            # Arrival order, not tick order: a restarted world starts again at tick 0.
+            self.state = st
             self.cond.notify_all()
 
     def on_plan(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            sender = keys.agent_of(key)
-        except InvalidAgentIdError as e:
-            self.bad.add("bad-id", key, str(e))
+        plan = plan_from_sample(sample, self.horizon, self.bad)
+        if plan is None:
             return
-        if sender == self.me:
-            return
-        try:
-            plan = decode(sample.payload.to_bytes(), Plan, key=key, horizon=self.horizon)
-        except SchemaError as e:
-            self.bad.add(e.kind, sender, str(e))
-            return
-        if plan.agent_id != sender:
-            self.bad.add("wrong-sender", sender, f"plan from {plan.agent_id!r} on {key!r}")
+        sender = plan.agent_id
+        if sender == self.me:  # our own plans stay local: this one came from someone else
+            self.bad.add("wrong-sender", sender, "a remote plan under this agent's own id")
             return
         if plan.stamp_ns:
             self.latency_ms.append((time.time_ns() - plan.stamp_ns) / 1e6)
         with self.cond:
-            old = self.latest.get(sender)
-            if old is None or (plan.tick, plan.ibr_round, plan.seq) >= (
-                old.tick,
-                old.ibr_round,
-                old.seq,
-            ):
-                self.latest[sender] = plan
+            self.latest[sender] = plan  # the newest to arrive: a restarted peer counts from 0
             self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
             self.cond.notify_all()
 
     def on_alive(self, sample) -> None:
-        import zenoh
-
-        try:
-            agent = keys.agent_of(str(sample.key_expr))
-        except InvalidAgentIdError:
+        change = liveliness_change(sample)
+        if change is None:
             return
+        agent, alive = change
         with self.cond:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self.alive.add(agent)
-            else:
-                self.alive.discard(agent)
+            (self.alive.add if alive else self.alive.discard)(agent)
             self.cond.notify_all()
 
     def forget_before(self, tick: int) -> None:

@@ -87,3 +87,41 @@ class Receiver(threading.Thread):
                 self._handle(sample)
             except Exception:
                 self._log.exception("%s: handler failed; the message is dropped", self.name)
+
+
+def plan_from_sample(sample, horizon: int, bad: BadMessages):
+    """The `Plan` in a Zenoh sample on ``ibr/agent/<id>/plan``, or None after counting and
+    logging why it was refused (bad key, bad bytes, or a plan claiming another sender)."""
+    from bus_schemas import keys
+    from bus_schemas.ids import InvalidAgentIdError
+    from bus_schemas.messages import Plan, SchemaError, decode
+
+    key = str(sample.key_expr)
+    try:
+        sender = keys.agent_of(key)
+    except InvalidAgentIdError as e:
+        bad.add("bad-id", key, str(e))
+        return None
+    try:
+        plan = decode(sample.payload.to_bytes(), Plan, key=key, horizon=horizon)
+    except SchemaError as e:
+        bad.add(e.kind, sender, str(e))
+        return None
+    if plan.agent_id != sender:
+        bad.add("wrong-sender", sender, f"plan from {plan.agent_id!r} on {key!r}")
+        return None
+    return plan
+
+
+def liveliness_change(sample) -> tuple[str, bool] | None:
+    """``(agent id, alive)`` from a liveliness sample, or None if the key is not an agent's."""
+    import zenoh
+
+    from bus_schemas import keys
+    from bus_schemas.ids import InvalidAgentIdError
+
+    try:
+        agent = keys.agent_of(str(sample.key_expr))
+    except InvalidAgentIdError:
+        return None
+    return agent, sample.kind == zenoh.SampleKind.PUT

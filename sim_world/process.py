@@ -31,9 +31,14 @@ import numpy as np
 
 from agent.planner.dynamics import clip_speed
 from bus_schemas import keys
-from bus_schemas.ids import InvalidAgentIdError
-from bus_schemas.messages import DroneState, Plan, SchemaError, WorldState, decode, encode
-from bus_schemas.process import BadMessages, Receiver, stop_on_signals
+from bus_schemas.messages import DroneState, Plan, WorldState, encode
+from bus_schemas.process import (
+    BadMessages,
+    Receiver,
+    liveliness_change,
+    plan_from_sample,
+    stop_on_signals,
+)
 from bus_schemas.session import (
     BusConfig,
     BusConfigError,
@@ -80,28 +85,15 @@ class _Plans:
         self.cond = threading.Condition()
 
     def on_sample(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            sender = keys.agent_of(key)
-        except InvalidAgentIdError as e:
-            self.bad.add("bad-id", key, str(e))
+        plan = plan_from_sample(sample, self.horizon, self.bad)
+        if plan is None:
             return
-        try:
-            plan = decode(sample.payload.to_bytes(), Plan, key=key, horizon=self.horizon)
-        except SchemaError as e:
-            self.bad.add(e.kind, sender, str(e))
-            return
-        if plan.agent_id != sender or sender not in self.ids:
-            self.bad.add("wrong-sender", sender, f"plan from {plan.agent_id!r} on {key!r}")
+        sender = plan.agent_id
+        if sender not in self.ids:
+            self.bad.add("unknown-agent", sender, f"plan from {sender!r}, not in the scenario")
             return
         with self.cond:
-            old = self.latest.get(sender)
-            if old is None or (plan.tick, plan.ibr_round, plan.seq) >= (
-                old.tick,
-                old.ibr_round,
-                old.seq,
-            ):
-                self.latest[sender] = plan
+            self.latest[sender] = plan  # the newest to arrive
             self.cond.notify_all()
 
 
@@ -114,14 +106,12 @@ class _Alive:
         self.lock = threading.Lock()
 
     def on_sample(self, sample) -> None:
-        import zenoh
-
-        try:
-            agent = keys.agent_of(str(sample.key_expr))
-        except InvalidAgentIdError:
+        change = liveliness_change(sample)
+        if change is None:
             return
+        agent, is_alive = change
         with self.lock:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if is_alive:
                 self.ids.add(agent)
             else:
                 self.ids.discard(agent)

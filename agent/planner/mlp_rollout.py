@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from agent.planner.utility import _add_step_cost
+from agent.planner.utility import _add_step_cost, speed_scale
 
 # Rational approximation of tanh on float32 (max abs error 4e-7 against float64 tanh): unlike
 # libm's tanhf it vectorises, and tanh is most of the MLP's non-matmul cost.
@@ -224,12 +224,7 @@ def mlp_closed_loop_utilities(
             ax = pi[d, 0] + mx + dA[k, 0, d]
             ay = pi[d, 1] + my + dA[k, 1, d]
             az = pi[d, 2] + mz + dA[k, 2, d]
-            n2_ = ax * ax + ay * ay + az * az
-            s = dt
-            if n2_ > vmax * vmax:
-                s = dt * vmax / np.sqrt(n2_)
-            elif n2_ < vmin * vmin and n2_ > 0.0:
-                s = dt * vmin / np.sqrt(n2_)
+            s = speed_scale(ax, ay, az, dt, vmin, vmax)
             px[d] += s * ax
             py[d] += s * ay
             pz[d] += s * az

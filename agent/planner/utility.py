@@ -117,6 +117,39 @@ def trajectory_utility(
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _add_ball_cost(px, py, pz, U, cx, cy, cz, R2, wc, box):
+    """Add one spherical zone's cost (centre c, squared radius R2) to every sample in it.
+
+    ``box`` is this step's sample bounding box: a zone that cannot reach it is skipped.
+    """
+    x_lo, x_hi, y_lo, y_hi, z_lo, z_hi = box
+    ox = max(x_lo - cx, 0.0, cx - x_hi)
+    oy = max(y_lo - cy, 0.0, cy - y_hi)
+    oz = max(z_lo - cz, 0.0, cz - z_hi)
+    if ox * ox + oy * oy + oz * oz >= R2:
+        return
+    inv = wc / R2
+    for d in range(px.shape[0]):
+        dx = px[d] - cx
+        dy = py[d] - cy
+        dz = pz[d] - cz
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < R2:
+            U[d] -= wc + (R2 - d2) * inv
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def speed_scale(ax, ay, az, dt, vmin, vmax):
+    """``dt`` times the factor that clips the command's norm to [vmin, vmax] (zero stays zero)."""
+    n2 = ax * ax + ay * ay + az * az
+    if n2 > vmax * vmax:
+        return dt * vmax / np.sqrt(n2)
+    if n2 < vmin * vmin and n2 > 0.0:
+        return dt * vmin / np.sqrt(n2)
+    return dt
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep):
     D = px.shape[0]
     gx, gy, gz = goal[0], goal[1], goal[2]
@@ -136,23 +169,10 @@ def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc
         y_hi = max(y_hi, py[d])
         z_lo = min(z_lo, pz[d])
         z_hi = max(z_hi, pz[d])
+    box = (x_lo, x_hi, y_lo, y_hi, z_lo, z_hi)
     for j in range(spheres.shape[0]):
-        cx, cy, cz = spheres[j, 0], spheres[j, 1], spheres[j, 2]
         R = spheres[j, 3] + rs
-        R2 = R * R
-        ox = max(x_lo - cx, 0.0, cx - x_hi)
-        oy = max(y_lo - cy, 0.0, cy - y_hi)
-        oz = max(z_lo - cz, 0.0, cz - z_hi)
-        if ox * ox + oy * oy + oz * oz >= R2:
-            continue
-        inv = wc / R2
-        for d in range(D):
-            dx = px[d] - cx
-            dy = py[d] - cy
-            dz = pz[d] - cz
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 < R2:
-                U[d] -= wc + (R2 - d2) * inv
+        _add_ball_cost(px, py, pz, U, spheres[j, 0], spheres[j, 1], spheres[j, 2], R * R, wc, box)
     rs2 = rs * rs
     inv_b = wc / rs2
     for j in range(boxes.shape[0]):
@@ -176,22 +196,10 @@ def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc
         for d in range(D):
             if px[d] < lx or px[d] > hx or py[d] < ly or py[d] > hy or pz[d] < lz or pz[d] > hz:
                 U[d] -= wc
-    S2 = sep * sep
-    inv_s = wc / S2
     for j in range(peers.shape[0]):
-        qx, qy, qz = peers[j, k, 0], peers[j, k, 1], peers[j, k, 2]
-        ox = max(x_lo - qx, 0.0, qx - x_hi)
-        oy = max(y_lo - qy, 0.0, qy - y_hi)
-        oz = max(z_lo - qz, 0.0, qz - z_hi)
-        if ox * ox + oy * oy + oz * oz >= S2:
-            continue
-        for d in range(D):
-            dx = px[d] - qx
-            dy = py[d] - qy
-            dz = pz[d] - qz
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 < S2:
-                U[d] -= wc + (S2 - d2) * inv_s
+        _add_ball_cost(
+            px, py, pz, U, peers[j, k, 0], peers[j, k, 1], peers[j, k, 2], sep * sep, wc, box
+        )
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
@@ -219,12 +227,7 @@ def open_loop_utilities(
             ax = mx + dA[k, 0, d]
             ay = my + dA[k, 1, d]
             az = mz + dA[k, 2, d]
-            n2 = ax * ax + ay * ay + az * az
-            s = dt
-            if n2 > vmax * vmax:
-                s = dt * vmax / np.sqrt(n2)
-            elif n2 < vmin * vmin and n2 > 0.0:
-                s = dt * vmin / np.sqrt(n2)
+            s = speed_scale(ax, ay, az, dt, vmin, vmax)
             px[d] += s * ax
             py[d] += s * ay
             pz[d] += s * az

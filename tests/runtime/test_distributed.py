@@ -176,6 +176,13 @@ def test_ctrl_c_stops_a_distributed_launch_and_its_processes():
     assert left.stdout.strip() == "", f"processes left behind: {left.stdout}"
 
 
+def test_a_busy_bus_port_gets_a_clear_error(bus):
+    out = coordinator("launch", "env1", "--listen", bus.endpoint, timeout=60)
+    assert out.returncode == 2
+    assert "cannot open the Zenoh session" in out.stderr and "pass --listen" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
 def test_a_plan_with_another_agents_id_on_my_key_is_refused(bus):
     # The key names the sender: a plan claiming to be cf2's on cf1's key is a bad message.
     bus.world("swap-gap", "--steps", "400", "--start-timeout-s", "1")  # cf1 never comes
