@@ -24,11 +24,13 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tempfile
 import threading
 import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -67,6 +69,7 @@ from sim_world.scenario import ScenarioError, load_scenario
 from sim_world.worldmap import map_limits, map_obstacles, map_weights
 
 log = logging.getLogger("agent")
+LAND_SPEED_MPS = 0.5  # descent speed of `land` in simulation
 RING_PLANS = 1024  # newest plans kept when the agent falls behind: 16 rounds of 64 peers
 
 
@@ -212,6 +215,11 @@ class AgentNode:
         self.position: np.ndarray | None = None
         self.tick = -1
         self.state_name = "waiting"
+        # Operator controls (agent/commands.py): swapped under this lock, read once per update,
+        # so a change always lands between two updates.
+        self.ctl = threading.Lock()
+        self.mode = "planning"  # or paused, landing, stopped
+        self.model_cache = Path(tempfile.mkdtemp(prefix=f"ibr-{self.id}-models-"))
 
     # --- bus -------------------------------------------------------------------------------
     def declare(self):
@@ -238,6 +246,9 @@ class AgentNode:
             express=True,
         )
         self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
+        from agent.commands import CommandHandler
+
+        s.declare_queryable(keys.agent_cmd(self.id), CommandHandler(self).on_query)
         # The token goes last: whoever sees it alive can rely on the subscriptions above.
         self.token = s.liveliness().declare_token(keys.alive(self.id))
 
@@ -316,17 +327,48 @@ class AgentNode:
                 out[j] = st_pos.get(peer, np.full(3, 1e6))
         return np.ascontiguousarray(out) if self.peers else np.zeros((0, self.H, 3))
 
+    def _plan(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        prior, _, goal = self.controls()
+        return plan_rollout(x, self.A, prior, goal, self.limits)
+
+    def _fixed_plan(self, t: int, x: np.ndarray, mode: str) -> None:
+        """Publish the plan of a drone that is not planning: hold, or descend when landing.
+
+        In lockstep every round is published, so that neither the peers nor the world wait.
+        """
+        if mode == "landing":
+            floor = self.map.bounds[2] + self.map.drone_radius_m + 0.01
+            step = LAND_SPEED_MPS * self.limits.dt_s
+            z = np.maximum(floor, x[2] - step * np.arange(1, self.H + 1))
+            positions = np.tile(x, (self.H, 1))
+            positions[:, 2] = z
+            actions = np.diff(np.vstack([x, positions]), axis=0) / self.limits.dt_s
+            if x[2] <= floor + 1e-6:
+                with self.ctl:
+                    self.mode = "stopped"  # landed
+        else:
+            positions, actions = np.tile(x, (self.H, 1)), np.zeros((self.H, 3))
+        rounds = range(self.map.ibr_rounds + 1) if self.map.clock == "lockstep" else [0]
+        for r in rounds:
+            self.publish_plan(t, r, actions, positions)
+
+    def controls(self) -> tuple[Prior, float, np.ndarray]:
+        """The prior, beta and goal to use for the next update (one consistent snapshot)."""
+        with self.ctl:
+            return self.prior, self.beta, self.goal
+
     def _update(self, x: np.ndarray, peers: np.ndarray, rng: np.random.Generator) -> None:
+        prior, beta, goal = self.controls()
         problem = AgentProblem(
             x0=x,
-            goal=self.goal,
+            goal=goal,
             obstacles=self.obstacles,
             limits=self.limits,
             weights=self.weights,
             peers=peers,
         )
         for _ in range(self.map.updates_per_round):
-            res = best_response(self.A, problem, self.prior, self.beta, self.D, rng)
+            res = best_response(self.A, problem, prior, beta, self.D, rng)
             self.A = res.A_bar
             self.ess = res.ess
 
@@ -379,7 +421,15 @@ class AgentNode:
                 plan_tick = t
                 rng = agent_rng(self.seed, self.id, t)
                 ibr_round = 0
-            if self.map.clock == "lockstep":
+            mode = self.mode
+            if mode != "planning":
+                self.state_name = mode
+                self._fixed_plan(t, x, mode)
+                if self.map.clock == "lockstep":
+                    last_tick = t
+                else:
+                    stop.wait(0.1)
+            elif self.map.clock == "lockstep":
                 self._lockstep_tick(stop, t, x, st_pos, rng)
                 last_tick = t
                 self.inbox.forget_before(t)
@@ -389,7 +439,7 @@ class AgentNode:
                     plans, alive = dict(self.inbox.latest), set(self.inbox.alive)
                 self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
                 ibr_round += 1
-                actions, positions = plan_rollout(x, self.A, self.prior, self.goal, self.limits)
+                actions, positions = self._plan(x)
                 self.publish_plan(t, ibr_round, actions, positions)
                 stop.wait(max(0.0, min_period - (time.monotonic() - t_start)))
             if time.monotonic() - last_status >= self.cfg.status_period_s:
@@ -400,7 +450,7 @@ class AgentNode:
         self, stop, t: int, x: np.ndarray, st_pos: dict[str, np.ndarray], rng
     ) -> None:
         """Round 0 (the warm start), then N_IBR rounds against the previous round's plans."""
-        actions, positions = plan_rollout(x, self.A, self.prior, self.goal, self.limits)
+        actions, positions = self._plan(x)
         self.publish_plan(t, 0, actions, positions)
         for r in range(1, self.map.ibr_rounds + 1):
             deadline = time.monotonic() + self.cfg.round_deadline_s
@@ -423,7 +473,7 @@ class AgentNode:
             if stop.is_set():
                 return
             self._update(x, self._peer_array(st_pos, got, t, alive), rng)
-            actions, positions = plan_rollout(x, self.A, self.prior, self.goal, self.limits)
+            actions, positions = self._plan(x)
             self.publish_plan(t, r, actions, positions)
 
 

@@ -24,6 +24,19 @@ from sim_world.scenario import ScenarioError, load_scenario, shipped_scenarios
 EXIT_OK = 0
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+OPS = (
+    "status",
+    "watch",
+    "set-prior",
+    "set-beta",
+    "set-goal",
+    "pause",
+    "resume",
+    "land",
+    "estop",
+    "record",
+    "plot",
+)
 
 
 @dataclass(frozen=True)
@@ -52,6 +65,7 @@ class LaunchConfig:
     progress: bool = False
     lockstep: bool = False
     listen: str = DEFAULT_ENDPOINT
+    record: Path | None = None
 
 
 class CliError(Exception):
@@ -65,6 +79,8 @@ def launch(cfg: LaunchConfig) -> int:
             "--order sequential needs --in-process: agents in separate processes answer each "
             "other's previous plans (the simultaneous order)"
         )
+    if cfg.in_process and cfg.record is not None:
+        raise CliError("--record records the bus: drop --in-process")
     if cfg.in_process and cfg.lockstep:
         raise CliError(
             "--lockstep selects the distributed world's clock; drop it with --in-process"
@@ -105,6 +121,7 @@ def launch(cfg: LaunchConfig) -> int:
                     beta=cfg.beta,
                     steps=cfg.steps,
                     progress=cfg.progress,
+                    record=cfg.record,
                 )
                 try:
                     _, summary = run_distributed(run, stop)
@@ -189,6 +206,50 @@ def _build_parser() -> argparse.ArgumentParser:
     bus.add_argument(
         "--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help="where to listen"
     )
+    la.add_argument(
+        "--record", type=Path, metavar="MCAP", help="distributed: record every bus message"
+    )
+    from bus_schemas.session import add_bus_arguments
+
+    st = sub.add_parser("status", help="the team: every agent, its prior, goal, plan age, ...")
+    st.add_argument("--json", action="store_true", help="one JSON object")
+    add_bus_arguments(st)
+    wa = sub.add_parser("watch", help="status, refreshed every second until Ctrl-C")
+    wa.add_argument("--period-s", type=float, default=1.0, help="refresh period")
+    add_bus_arguments(wa)
+    for name, help_text in (
+        ("set-prior", "swap an agent's prior at runtime"),
+        ("set-beta", "change an agent's rationality level"),
+        ("set-goal", "change an agent's goal"),
+        ("pause", "hold position and stop planning"),
+        ("resume", "plan again"),
+        ("land", "descend and stop"),
+        ("estop", "emergency stop, at once"),
+    ):
+        c = sub.add_parser(name, help=help_text, description=help_text)
+        c.add_argument("agent", nargs="?", metavar="AGENT", help="agent id (or --all)")
+        c.add_argument(
+            "--all",
+            action="store_true",
+            help="every agent" + (" and the world" if name == "estop" else ""),
+        )
+        if name == "set-prior":
+            c.add_argument(
+                "spec", metavar="SPEC", help="prior spec, e.g. informed:model=p.onnx,sigma=0.5"
+            )
+        if name == "set-beta":
+            c.add_argument("beta", type=float, metavar="BETA")
+        if name == "set-goal":
+            c.add_argument("goal", type=float, nargs=3, metavar=("X", "Y", "Z"))
+        c.add_argument("--timeout-s", type=float, default=3.0, help="wait this long for the acks")
+        add_bus_arguments(c)
+    rec = sub.add_parser("record", help="record every bus message to an MCAP file until Ctrl-C")
+    rec.add_argument("file", type=Path, metavar="FILE")
+    rec.add_argument("--duration-s", type=float, help="stop after this long")
+    add_bus_arguments(rec)
+    pl = sub.add_parser("plot", help="draw the trajectories of a recording")
+    pl.add_argument("file", type=Path, metavar="FILE")
+    pl.add_argument("--out", type=Path, help="PNG to write (default: FILE with .png)")
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return p
 
@@ -200,6 +261,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "bus":
             return run_bus(args.listen)
+        if args.command in OPS:
+            from coordinator.opscli import run_op
+
+            return run_op(args)
         if args.command == "scenarios":
             for name in shipped_scenarios():
                 print(f"{name:<12} {load_scenario(name).description}")
@@ -218,6 +283,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
             lockstep=args.lockstep,
             listen=args.listen,
+            record=args.record,
         )
         return launch(cfg)
     except CliError as e:

@@ -50,6 +50,7 @@ class DistributedRun:
     steps: int | None = None
     progress: bool = False
     extra_agent_args: tuple[str, ...] = ()
+    record: Path | None = None
 
 
 def _child_env() -> dict[str, str]:
@@ -116,6 +117,11 @@ def run_distributed(
                     pass
 
             router.declare_subscriber(keys.WORLD_STATE, on_state)
+            recorder = None
+            if run.record is not None:
+                from coordinator.record import Recorder
+
+                recorder = Recorder(router, run.record)
             bus = ["--mode", "client", "--connect", run.endpoint]
             world_cmd = [
                 sys.executable,
@@ -202,6 +208,8 @@ def run_distributed(
                 _terminate(procs)
                 for f in logs.values():
                     f.close()
+                if recorder is not None:
+                    recorder.close()
             wall = time.monotonic() - t0
             if world.returncode != 0 or not record_path.exists():
                 tail = (tmpdir / "world.log").read_text()[-2000:]
@@ -217,6 +225,12 @@ def run_distributed(
     summary["lost_agents"] = record["lost_at_step"]
     summary["world_bad_messages"] = record["bad_messages"]
     summary["agent_errors"] = agent_errors
+    if recorder is not None:
+        summary["recording"] = {
+            "file": str(run.record),
+            "messages": recorder.written,
+            "dropped": recorder.dropped,
+        }
     for a in summary["agents"]:
         a["lost_at_step"] = record["lost_at_step"].get(a["id"])
     return record, summary

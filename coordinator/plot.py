@@ -13,6 +13,7 @@ import numpy as np
 from matplotlib.patches import Circle, Rectangle
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+from agent.planner.geometry import Obstacles
 from sim_world.scenario import Scenario
 
 
@@ -41,6 +42,26 @@ def plot_trajectories(
     title: str | None = None,
     labels: list[str] | None = None,
 ) -> Path:
+    """Draw the executed trajectories over the scenario's world and write a PNG."""
+    return plot_world(
+        scenario.obstacles,
+        scenario.goals(),
+        positions,
+        path,
+        title=title or f"{scenario.name}: executed trajectories (o start, * goal)",
+        labels=labels or scenario.ids,
+    )
+
+
+def plot_world(
+    obstacles: Obstacles,
+    goals: np.ndarray,
+    positions: np.ndarray,
+    path: str | Path,
+    *,
+    title: str,
+    labels: list[str],
+) -> Path:
     """Draw the executed trajectories over the world and write a PNG.
 
     Args:
@@ -51,8 +72,7 @@ def plot_trajectories(
         The path written.
     """
     pos = np.asarray(positions, dtype=np.float64)
-    labels = labels or scenario.ids
-    obs = scenario.obstacles
+    obs = obstacles
     lo, hi = obs.bounds[:3], obs.bounds[3:]
     fig = plt.figure(figsize=(13, 6))
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
@@ -74,7 +94,6 @@ def plot_trajectories(
         )
         ax2.add_patch(Rectangle((b[0], b[1]), b[3] - b[0], b[4] - b[1], color="0.55", alpha=0.5))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    goals = scenario.goals()
     for i, name in enumerate(labels):
         c = colors[i % len(colors)]
         p = pos[:, i]
@@ -102,7 +121,7 @@ def plot_trajectories(
         aspect="equal",
     )
     ax2.legend(loc="best", fontsize=8)
-    fig.suptitle(title or f"{scenario.name}: executed trajectories (o start, * goal)")
+    fig.suptitle(title)
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=110)

@@ -31,7 +31,16 @@ import numpy as np
 
 from agent.planner.dynamics import clip_speed
 from bus_schemas import keys
-from bus_schemas.messages import DroneState, Plan, WorldState, encode
+from bus_schemas.messages import (
+    Command,
+    CommandAck,
+    DroneState,
+    Plan,
+    SchemaError,
+    WorldState,
+    decode,
+    encode,
+)
 from bus_schemas.process import (
     BadMessages,
     Receiver,
@@ -160,6 +169,35 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
         with query:
             query.reply(keys.WORLD_MAP, map_bytes, encoding="application/msgpack")
 
+    estop = threading.Event()
+
+    def on_command(query) -> None:
+        with query:
+            try:
+                cmd = decode(
+                    b"" if query.payload is None else query.payload.to_bytes(),
+                    Command,
+                    key=keys.WORLD_CMD,
+                )
+            except SchemaError as e:
+                bad.add(e.kind, "coordinator", str(e))
+                ack = CommandAck(cmd_id=0, agent_id="world", ok=False, message=str(e)[:1000])
+            else:
+                if cmd.kind == "estop":
+                    estop.set()
+                    log.warning("emergency stop: every drone holds and the episode ends")
+                    ack = CommandAck(
+                        cmd_id=cmd.cmd_id, agent_id="world", ok=True, message="stopped"
+                    )
+                else:
+                    ack = CommandAck(
+                        cmd_id=cmd.cmd_id,
+                        agent_id="world",
+                        ok=False,
+                        message=f"the world takes estop only, not {cmd.kind}",
+                    )
+            query.reply(keys.WORLD_CMD, encode(ack), encoding="application/msgpack")
+
     record: dict = {
         "scenario": scenario.name,
         "clock": cfg.clock,
@@ -168,6 +206,7 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
     }
     with open_session(cfg.bus) as session:
         session.declare_queryable(keys.WORLD_MAP, serve_map)
+        session.declare_queryable(keys.WORLD_CMD, on_command)
         ring = session.declare_subscriber(keys.ALL_PLANS, zenoh.handlers.RingChannel(4096))
         Receiver(ring, plans.on_sample, log, "plans").start()
         session.liveliness().declare_subscriber(keys.ALL_ALIVE, alive.on_sample, history=True)
@@ -222,7 +261,7 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
                 )
             )
 
-        while not stop.is_set():
+        while not stop.is_set() and not estop.is_set():
             pub.put(state(tick))
             if cfg.clock == "lockstep":
                 deadline = time.monotonic() + cfg.deadline_s
@@ -264,7 +303,7 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
                 stop.wait(max(0.0, t0 + (tick + 1) * scenario.limits.dt_s - time.monotonic()))
                 with plans.cond:
                     snapshot = dict(plans.latest)
-            if stop.is_set():
+            if stop.is_set() or estop.is_set():
                 break
             live = alive.snapshot()
             for a in ids:
@@ -288,7 +327,9 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
             if tick >= T:
                 reason = f"{T} steps"
                 break
-        if stop.is_set():
+        if estop.is_set():
+            reason = "emergency stop"
+        elif stop.is_set():
             reason = "interrupted"
         pub.put(state(tick, done=True, why=reason))
         time.sleep(0.05)  # let the last state leave before the session closes

@@ -116,7 +116,10 @@ def test_human_summary_and_plot(tmp_path):
             "--plot: folder 'no/such/dir' does not exist",
         ),
         (["launch", "env1", "--order", "sequential"], "--order sequential needs --in-process"),
-        (["launch", "env1", "--in-process", "--lockstep"], "--lockstep selects the distributed world's clock"),
+        (
+            ["launch", "env1", "--in-process", "--lockstep"],
+            "--lockstep selects the distributed world's clock",
+        ),
         (["launch", "env1", "--in-process", "--order", "random"], "invalid choice: 'random'"),
         (["launch", "env1", "--in-process", "--samples", "many"], "invalid int value: 'many'"),
     ],

@@ -1,0 +1,247 @@
+"""The operator's side of the bus: collect the team's status, send commands and wait for acks."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import random
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from bus_schemas import keys
+from bus_schemas.messages import (
+    AgentStatus,
+    Command,
+    CommandAck,
+    SchemaError,
+    WorldMap,
+    WorldState,
+    decode,
+    encode,
+)
+
+
+class OpError(RuntimeError):
+    """Raised when a command cannot be sent or is not answered; the message says what to do."""
+
+
+def _alive_ids(session, timeout_s: float) -> set[str]:
+    ids = set()
+    for reply in session.liveliness().get(keys.ALL_ALIVE, timeout=timeout_s):
+        if reply.ok is not None:
+            try:
+                ids.add(keys.agent_of(str(reply.ok.key_expr)))
+            except ValueError:
+                pass
+    return ids
+
+
+def _world_map(session, timeout_s: float) -> WorldMap | None:
+    for reply in session.get(keys.WORLD_MAP, timeout=timeout_s):
+        if reply.ok is not None:
+            try:
+                return decode(reply.ok.payload.to_bytes(), WorldMap, key=keys.WORLD_MAP)
+            except SchemaError:
+                continue
+    return None
+
+
+def collect_status(session, *, wait_s: float = 1.0) -> dict[str, Any]:
+    """One snapshot of the team: the world's tick, clock and mode, and a row per agent.
+
+    Agents are those of the world map, those holding a liveliness token, and those whose status
+    arrived; an agent of the map without a token is ``lost``.
+    """
+    statuses: dict[str, AgentStatus] = {}
+    latest: dict[str, WorldState] = {}
+    lock = threading.Lock()
+
+    def on_status(sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
+        except SchemaError:
+            return
+        with lock:
+            statuses[st.agent_id] = st
+
+    def on_state(sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
+        except SchemaError:
+            return
+        with lock:
+            latest["state"] = st
+
+    session.declare_subscriber(keys.ALL_STATUS, on_status)
+    session.declare_subscriber(keys.WORLD_STATE, on_state)
+    world = _world_map(session, 0.5)
+    alive = _alive_ids(session, 0.5)
+    t_end = time.monotonic() + wait_s
+    while time.monotonic() < t_end:
+        with lock:
+            if alive <= set(statuses) and ("state" in latest or world is None):
+                break
+        time.sleep(0.02)
+    with lock:
+        statuses, state = dict(statuses), latest.get("state")
+    ids = [a.id for a in world.agents] if world else []
+    ids += sorted((alive | set(statuses)) - set(ids))
+    dt = world.dt_s if world else 0.0
+    rows = []
+    for a in ids:
+        st = statuses.get(a)
+        row: dict[str, Any] = {
+            "id": a,
+            "alive": a in alive,
+            "state": "lost" if a not in alive else (st.state if st else "unknown"),
+        }
+        if st is not None:
+            goal, pos = st.goal, st.position
+            row.update(
+                {
+                    "beta": st.beta,
+                    "prior": st.prior_id,
+                    "prior_kind": st.prior_kind,
+                    "prior_sigma": st.prior_sigma,
+                    "model_sha256": st.model_sha256,
+                    "goal": list(goal),
+                    "position": None if pos is None else list(pos),
+                    "distance_to_goal_m": None if pos is None else math.dist(goal, pos),
+                    "plan_age_s": None
+                    if state is None or st.tick < 0
+                    else max(0, state.tick - st.tick) * dt,
+                    "plan_rate_hz": st.plan_rate_hz,
+                    "ess": st.ess,
+                    "bad_messages": sum(st.bad_messages.values()),
+                    "bad_by_reason": st.bad_messages,
+                    "peers_alive": st.peers_alive,
+                }
+            )
+        rows.append(row)
+    return {
+        "world": None
+        if world is None
+        else {
+            "scenario": world.scenario,
+            "clock": world.clock,
+            "tick": None if state is None else state.tick,
+            "mode": None if state is None else state.mode,
+            "done": None if state is None else state.done,
+            "reason": None if state is None else state.reason,
+        },
+        "agents": rows,
+    }
+
+
+def format_status(snap: dict[str, Any]) -> str:
+    """The snapshot as a table for people."""
+    w = snap["world"]
+    lines = []
+    if w is None:
+        lines.append("world: none on the bus")
+    else:
+        tick = "-" if w["tick"] is None else w["tick"]
+        done = f", ended: {w['reason']}" if w["done"] else ""
+        mode = w["mode"] or "-"
+        lines.append(f"world: {w['scenario']}, tick {tick}, clock {w['clock']}, mode {mode}{done}")
+    lines.append("")
+    head = (
+        f"{'agent':<8} {'state':<9} {'beta':>6} {'prior':<10} {'sigma':>5} {'model':<8} "
+        f"{'to goal':>8} {'plan age':>8} {'rate':>7} {'ess':>7} {'bad':>5}"
+    )
+    lines.append(head)
+
+    def f(v, fmt, none="-"):
+        return none if v is None else format(v, fmt)
+
+    for r in snap["agents"]:
+        if "beta" not in r:
+            lines.append(f"{r['id']:<8} {r['state']:<9}")
+            continue
+        model = (r["model_sha256"] or "-")[:8]
+        lines.append(
+            f"{r['id']:<8} {r['state']:<9} {r['beta']:>6g} {r['prior_kind']:<10} "
+            f"{f(r['prior_sigma'], 'g'):>5} "
+            f"{model:<8} {f(r['distance_to_goal_m'], '.2f'):>7}m {f(r['plan_age_s'], '.1f'):>7}s "
+            f"{r['plan_rate_hz']:>5.1f}Hz {r['ess']:>7.1f} {r['bad_messages']:>5}"
+        )
+    return "\n".join(lines)
+
+
+def build_command(kind: str, target: str, **fields: Any) -> Command:
+    """A command with a fresh id (for the acks)."""
+    return Command(cmd_id=random.getrandbits(31), kind=kind, target=target, **fields)
+
+
+def set_prior_command(target: str, spec_text: str) -> Command:
+    """The set-prior command for ``spec_text``; an informed model file is read and sent along.
+
+    Raises:
+        OpError: the spec does not parse or the model file cannot be read.
+    """
+    from agent.priors.spec import PriorSpecError, parse_prior_spec
+
+    try:
+        spec = parse_prior_spec(spec_text)  # checks it here, and any model file, before sending
+    except PriorSpecError as e:
+        raise OpError(str(e)) from None
+    model = dict(spec.params).get("model")
+    data = None
+    if model is not None:
+        try:
+            data = Path(model).read_bytes()
+        except OSError as e:
+            raise OpError(f"{model}: cannot read model file ({e.strerror})") from None
+    return build_command(
+        "set-prior",
+        target,
+        prior=str(spec),
+        model=data,
+        model_sha256=None if data is None else hashlib.sha256(data).hexdigest(),
+    )
+
+
+def send_command(
+    session, cmd: Command, *, timeout_s: float = 3.0, world_too: bool = False
+) -> list[CommandAck]:
+    """Send ``cmd`` to its target (an agent id, or ``*`` for all) and return the acks.
+
+    E-stop goes at Zenoh's highest priority. Raises `OpError` when the agent is unknown or lost,
+    or when nobody answers within ``timeout_s``.
+    """
+    import zenoh
+
+    if cmd.target != "*" and cmd.target not in _alive_ids(session, 0.5):
+        raise OpError(
+            f"agent {cmd.target!r} is unknown or lost: it holds no liveliness token on the bus"
+        )
+    priority = zenoh.Priority.REAL_TIME if cmd.kind == "estop" else zenoh.Priority.INTERACTIVE_HIGH
+    payload = encode(cmd)
+    targets = [keys.ALL_AGENT_CMDS if cmd.target == "*" else keys.agent_cmd(cmd.target)]
+    if world_too:
+        targets.append(keys.WORLD_CMD)
+    acks: list[CommandAck] = []
+    for key in targets:
+        replies = session.get(
+            key,
+            payload=payload,
+            timeout=timeout_s,
+            priority=priority,
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            target=zenoh.QueryTarget.ALL,
+        )
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            try:
+                acks.append(decode(reply.ok.payload.to_bytes(), CommandAck, key=key))
+            except SchemaError as e:
+                acks.append(
+                    CommandAck(cmd_id=cmd.cmd_id, agent_id="?", ok=False, message=f"bad ack: {e}")
+                )
+    if not acks:
+        raise OpError(f"no answer to {cmd.kind} for {cmd.target!r} within {timeout_s:g} s")
+    return acks
