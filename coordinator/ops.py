@@ -27,6 +27,10 @@ class OpError(RuntimeError):
     """Raised when a command cannot be sent or is not answered; the message says what to do."""
 
 
+class OpInputError(OpError):
+    """Raised when the operator's input is bad (a spec, a model file): nothing was sent."""
+
+
 def _alive_ids(session, timeout_s: float) -> set[str]:
     ids = set()
     for reply in session.liveliness().get(keys.ALL_ALIVE, timeout=timeout_s):
@@ -186,14 +190,14 @@ def set_prior_command(target: str, spec_text: str) -> Command:
     try:
         spec = parse_prior_spec(spec_text)  # checks it here, and any model file, before sending
     except PriorSpecError as e:
-        raise OpError(str(e)) from None
+        raise OpInputError(str(e)) from None
     model = dict(spec.params).get("model")
     data = None
     if model is not None:
         try:
             data = Path(model).read_bytes()
         except OSError as e:
-            raise OpError(f"{model}: cannot read model file ({e.strerror})") from None
+            raise OpInputError(f"{model}: cannot read model file ({e.strerror})") from None
     return build_command(
         "set-prior",
         target,

@@ -16,6 +16,7 @@ from bus_schemas.process import stop_on_signals
 from bus_schemas.session import BusConfigError, bus_from_args, open_session
 from coordinator.ops import (
     OpError,
+    OpInputError,
     build_command,
     collect_status,
     format_status,
@@ -75,6 +76,8 @@ def run_op(args: argparse.Namespace) -> int:
             if args.command == "record":
                 return _record(session, args)
             return _command(session, args)
+    except OpInputError as e:
+        return _err(str(e), EXIT_USAGE)
     except OpError as e:
         return _err(str(e), EXIT_FAILED)
     except BusConfigError as e:

@@ -48,12 +48,10 @@ class Recorder:
         self._q: queue.Queue = queue.Queue(maxsize=queue_size)
         self.written = 0
         self.dropped = 0
+        self._session = session
+        self._have_map = False
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
-        for reply in session.get(keys.WORLD_MAP, timeout=1.0):
-            if reply.ok is not None:
-                self._put(keys.WORLD_MAP, reply.ok.payload.to_bytes())
-                break
         self._sub = session.declare_subscriber(f"{keys.PREFIX}/**", self._on_sample)
 
     def _put(self, key: str, data: bytes) -> None:
@@ -71,19 +69,31 @@ class Recorder:
             if item is None:
                 return
             key, data, t = item
-            ch = self._channels.get(key)
-            if ch is None:
-                name = _schema_for(key)
-                sid = self._schemas.get(name)
-                if sid is None:
-                    sid = self._schemas[name] = self._writer.register_schema(
-                        name=name, encoding="", data=b""
-                    )
-                ch = self._channels[key] = self._writer.register_channel(
-                    topic=key, message_encoding="msgpack", schema_id=sid
+            if key == keys.WORLD_STATE and not self._have_map:
+                self._fetch_map()  # the world is up: its map belongs in the recording
+            self._write(key, data, t)
+
+    def _fetch_map(self) -> None:
+        self._have_map = True
+        for reply in self._session.get(keys.WORLD_MAP, timeout=1.0):
+            if reply.ok is not None:
+                self._write(keys.WORLD_MAP, reply.ok.payload.to_bytes(), time.time_ns())
+                return
+
+    def _write(self, key: str, data: bytes, t: int) -> None:
+        ch = self._channels.get(key)
+        if ch is None:
+            name = _schema_for(key)
+            sid = self._schemas.get(name)
+            if sid is None:
+                sid = self._schemas[name] = self._writer.register_schema(
+                    name=name, encoding="", data=b""
                 )
-            self._writer.add_message(channel_id=ch, log_time=t, data=data, publish_time=t)
-            self.written += 1
+            ch = self._channels[key] = self._writer.register_channel(
+                topic=key, message_encoding="msgpack", schema_id=sid
+            )
+        self._writer.add_message(channel_id=ch, log_time=t, data=data, publish_time=t)
+        self.written += 1
 
     def close(self) -> None:
         """Stop recording, flush and close the file."""

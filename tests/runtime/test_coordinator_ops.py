@@ -1,0 +1,245 @@
+"""The coordinator's operator commands against a live distributed run (real processes)."""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from agent.priors.informed import default_model_path
+from tests.runtime.conftest import child_env, free_endpoint
+
+
+def coord(bus, *args, timeout=30):
+    script = Path(sys.executable).with_name("coordinator")
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    connect = ["--connect", bus.endpoint] if bus is not None else []
+    return subprocess.run(
+        [*cmd, *args, *connect],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+        env=child_env(),
+    )
+
+
+@pytest.fixture
+def run(bus):
+    bus.world("swap-gap", "--steps", "100000")
+    bus.agent("cf1", "swap-gap", "--max-rate-hz", "20")
+    bus.agent("cf2", "swap-gap", "--max-rate-hz", "20")
+    bus.wait_status(
+        lambda s: {"cf1", "cf2"} <= set(s) and all(st.plan_seq > 3 for st in s.values())
+    )
+    return bus
+
+
+def plans_prior_ids(bus, agent, n=5, timeout=5.0):
+    from bus_schemas import keys
+    from bus_schemas.messages import Plan, decode
+
+    got = []
+    sub = bus.router.declare_subscriber(
+        keys.plan(agent), lambda s: got.append(decode(s.payload.to_bytes(), Plan, key="k").prior_id)
+    )
+    t_end = time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < t_end:
+        time.sleep(0.02)
+    sub.undeclare()
+    return got
+
+
+def status_json(bus):
+    out = coord(bus, "status", "--json")
+    assert out.returncode == 0, out.stderr
+    return {a["id"]: a for a in json.loads(out.stdout)["agents"]}, json.loads(out.stdout)["world"]
+
+
+def test_status_lists_every_agent_with_its_fields(run):
+    agents, world = status_json(run)
+    assert world["scenario"] == "swap-gap" and world["clock"] == "free" and world["tick"] >= 0
+    assert world["mode"] == "sim"
+    assert set(agents) == {"cf1", "cf2"}
+    for a in agents.values():
+        assert a["alive"] is True and a["state"] == "planning"
+        for key in (
+            "beta",
+            "prior",
+            "prior_kind",
+            "prior_sigma",
+            "model_sha256",
+            "goal",
+            "position",
+            "distance_to_goal_m",
+            "plan_age_s",
+            "plan_rate_hz",
+            "ess",
+            "bad_messages",
+        ):
+            assert key in a, key
+        assert a["plan_rate_hz"] > 5 and a["plan_age_s"] is not None and a["plan_age_s"] < 1.0
+    assert agents["cf1"]["prior_kind"] == "informed" and agents["cf1"]["prior_sigma"] == 0.5
+    assert agents["cf1"]["model_sha256"] and len(agents["cf1"]["model_sha256"]) == 64
+    assert agents["cf2"]["prior_kind"] == "uniform" and agents["cf2"]["model_sha256"] is None
+    table = coord(run, "status")
+    assert table.returncode == 0 and "cf1" in table.stdout and "informed" in table.stdout
+
+
+def test_set_prior_swaps_uniform_to_informed_and_back(run, tmp_path):
+    model = tmp_path / "my-prior.onnx"
+    model.write_bytes(default_model_path().read_bytes())
+    out = coord(run, "set-prior", "cf2", f"informed:model={model},sigma=0.3")
+    assert out.returncode == 0, out.stderr
+    assert "cf2: ok: prior uniform:half_width=1,eps=0 -> informed:model=" in out.stdout
+    agents, _ = status_json(run)
+    assert agents["cf2"]["prior_kind"] == "informed" and agents["cf2"]["prior_sigma"] == 0.3
+    assert (
+        agents["cf2"]["model_sha256"]
+        == __import__("hashlib").sha256(model.read_bytes()).hexdigest()
+    )
+    ids = plans_prior_ids(run, "cf2")
+    assert ids and all(
+        i.startswith("informed:model=") and i.endswith("sigma=0.3") for i in ids[-3:]
+    )
+    assert str(model) not in ids[-1], "the agent loads its own copy, not the operator's path"
+    out = coord(run, "set-prior", "cf2", "uniform")
+    assert out.returncode == 0 and "-> uniform:half_width=1,eps=0" in out.stdout
+    assert status_json(run)[0]["cf2"]["prior_kind"] == "uniform"
+    assert plans_prior_ids(run, "cf2")[-1] == "uniform:half_width=1,eps=0"
+
+
+def test_corrupt_and_mismatched_models_are_refused_and_the_old_prior_kept(run, tmp_path):
+    corrupt = tmp_path / "corrupt.onnx"
+    corrupt.write_bytes(b"not an onnx model at all")
+    out = coord(run, "set-prior", "cf2", f"informed:model={corrupt}")
+    assert out.returncode == 2 and "not a valid ONNX model" in out.stderr  # refused before sending
+    # A model the operator's side accepts but the agent refuses: wrong output size.
+    from tests.priors.test_informed import mlp_model
+
+    wrong = mlp_model(tmp_path / "wrong.onnx", n_out=2)
+    from bus_schemas.session import BusConfig, open_session
+    from coordinator.ops import build_command, send_command
+
+    with open_session(BusConfig(connect=(run.endpoint,))) as s:
+        data = wrong.read_bytes()
+        import hashlib
+
+        acks = send_command(
+            s,
+            build_command(
+                "set-prior",
+                "cf2",
+                prior="informed:model=x.onnx",
+                model=data,
+                model_sha256=hashlib.sha256(data).hexdigest(),
+            ),
+        )
+        assert (
+            len(acks) == 1
+            and not acks[0].ok
+            and "expected tensor(float) of shape [batch, 3]" in acks[0].message
+        )
+        acks = send_command(
+            s,
+            build_command("set-prior", "cf2", prior="informed", model=data, model_sha256="00" * 32),
+        )
+        assert not acks[0].ok and "model hash mismatch" in acks[0].message
+        assert acks[0].prior_id == "uniform:half_width=1,eps=0"
+    before = run.status["cf2"].plan_seq
+    snap = run.wait_status(lambda st: st["cf2"].plan_seq > before + 5)
+    assert snap["cf2"].prior_id == "uniform:half_width=1,eps=0" and snap["cf2"].state == "planning"
+
+
+def test_beta_goal_pause_resume_and_land(run):
+    assert coord(run, "set-beta", "cf1", "0.3").returncode == 0
+    assert coord(run, "set-goal", "cf1", "2", "2", "1").returncode == 0
+    agents, _ = status_json(run)
+    assert agents["cf1"]["beta"] == 0.3 and agents["cf1"]["goal"] == [2.0, 2.0, 1.0]
+    out = coord(run, "set-goal", "cf1", "99", "0", "0")
+    assert (
+        out.returncode == 1
+        and "REFUSED: goal (99.0, 0.0, 0.0) is outside the world's bounds" in out.stdout
+    )
+    assert coord(run, "set-beta", "cf1", "-1").returncode == 2
+    assert coord(run, "pause", "cf2").returncode == 0
+    time.sleep(0.5)
+    a = status_json(run)[0]["cf2"]
+    assert a["state"] == "paused"
+    p0 = a["position"]
+    time.sleep(1.0)
+    assert status_json(run)[0]["cf2"]["position"] == pytest.approx(p0, abs=1e-9), (
+        "a paused drone holds"
+    )
+    assert coord(run, "resume", "cf2").returncode == 0
+    assert status_json(run)[0]["cf2"]["state"] == "planning"
+    assert coord(run, "land", "--all").returncode == 0
+    snap = run.wait_status(lambda s: all(st.state == "stopped" for st in s.values()), timeout=15)
+    assert all(st.position[2] < 0.2 for st in snap.values()), "landed on the floor"
+
+
+def test_estop_reaches_every_agent_and_the_world(run):
+    t0 = time.monotonic()
+    out = coord(run, "estop", "--all")
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert {"cf1: ok: stopped", "cf2: ok: stopped", "world: ok: stopped"} <= set(
+        out.stdout.splitlines()
+    )
+    assert run.procs["world"].wait(timeout=10) == 0
+    assert time.monotonic() - t0 < 10
+    assert run.read_record()["reason"] == "emergency stop"
+    snap = run.wait_status(lambda s: all(st.state == "stopped" for st in s.values()), timeout=5)
+    assert set(snap) == {"cf1", "cf2"}
+
+
+def test_commands_to_unknown_agents_and_without_a_bus_fail_clearly(run):
+    out = coord(run, "pause", "cf7")
+    assert out.returncode == 1 and "agent 'cf7' is unknown or lost" in out.stderr
+    out = coord(run, "pause")
+    assert out.returncode == 2 and "give one AGENT or --all" in out.stderr
+    out = coord(run, "pause", "bad/id")
+    assert out.returncode == 2 and "is invalid" in out.stderr
+
+
+def test_status_with_nothing_running_exits_nonzero_fast():
+    t0 = time.monotonic()
+    out = coord(None, "status", "--connect", free_endpoint())
+    assert time.monotonic() - t0 < 2.0 + 1.0  # interpreter start included
+    assert (
+        out.returncode == 1
+        and "cannot reach the bus" in out.stderr
+        and "Traceback" not in out.stderr
+    )
+
+
+def test_a_recording_reads_back_and_plots(tmp_path):
+    rec = tmp_path / "run.mcap"
+    script = Path(sys.executable).with_name("coordinator")
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    out = subprocess.run(
+        [*cmd, "launch", "swap-gap", "--json", "--listen", free_endpoint(), "--record", str(rec)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env=child_env(),
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["recording"]["messages"] > 100 and summary["recording"]["dropped"] == 0
+    from coordinator.record import read_trajectories
+
+    world, ids, pos = read_trajectories(rec)
+    assert world is not None and world.scenario == "swap-gap" and ids == ["cf1", "cf2"]
+    assert pos.shape[1:] == (2, 3) and len(pos) >= summary["steps"]
+    png = tmp_path / "run.png"
+    out = subprocess.run(
+        [*cmd, "plot", str(rec), "--out", str(png)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"nope")
+    out = subprocess.run([*cmd, "plot", str(bad)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "not an MCAP recording" in out.stderr
