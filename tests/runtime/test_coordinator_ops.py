@@ -243,3 +243,46 @@ def test_a_recording_reads_back_and_plots(tmp_path):
     bad.write_bytes(b"nope")
     out = subprocess.run([*cmd, "plot", str(bad)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "not an MCAP recording" in out.stderr
+
+
+def test_watch_shows_the_team_live_and_stops_on_ctrl_c(run):
+    import signal
+
+    script = Path(sys.executable).with_name("coordinator")
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    p = subprocess.Popen(
+        [*cmd, "watch", "--period-s", "0.5", "--connect", run.endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=child_env(),
+    )
+    time.sleep(3.0)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=10)
+    assert p.returncode == 0, err
+    assert out.count("world: swap-gap") >= 2 and "cf1" in out and "cf2" in out
+
+
+def test_status_marks_a_killed_agent_lost(run):
+    run.procs["cf2"].kill()
+    time.sleep(1.0)
+    agents, _ = status_json(run)
+    assert agents["cf2"]["alive"] is False and agents["cf2"]["state"] == "lost"
+    assert agents["cf1"]["alive"] is True
+    out = coord(run, "pause", "cf2")
+    assert out.returncode == 1 and "agent 'cf2' is unknown or lost" in out.stderr
+
+
+def test_the_recorder_drops_and_counts_rather_than_block(bus, tmp_path):
+    from coordinator.record import Recorder
+
+    rec = Recorder(bus.router, tmp_path / "r.mcap", queue_size=10)
+    write = rec._write
+    rec._write = lambda *a: (time.sleep(0.002), write(*a))  # a slow disk
+    with bus.client() as s:
+        for _ in range(2000):
+            s.put("ibr/world/state", b"x" * 100)
+    time.sleep(0.5)
+    rec.close()
+    assert rec.dropped > 0 and rec.written + rec.dropped >= 1000
