@@ -171,13 +171,13 @@ def a2(cfg: RunConfig) -> Result:
 def a3(cfg: RunConfig) -> Result:
     res = Result(
         "A3",
-        "Informed-BR against the exploration noise's spread sigma (Env2, D = 10)",
+        "Informed-BR against the exploration noise's spread sigma (Env3, D = 10)",
         ["sigma", "informed"],
     )
     seeds = _seeds(cfg)
-    base = load_scenario("env2").with_overrides(beta=0.03, num_samples=10)
+    base = load_scenario("env3").with_overrides(beta=0.03, num_samples=10)
     bl = baseline_utilities(base, seeds)
-    sigmas = (0.1, 0.5, 1.5) if cfg.quick else (0.1, 0.25, 0.5, 0.75, 1.0, 1.5)
+    sigmas = (0.05, 0.5, 1.5) if cfg.quick else (0.05, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5)
     for s in tqdm(sigmas, desc="A3", file=sys.stderr):
         r = score_policy(base.with_overrides(prior=f"informed:sigma={s}"), seeds, baselines=bl)
         res.rows.append({"sigma": s, "informed": r.score, "informed_ci": [r.ci_low, r.ci_high]})
@@ -187,8 +187,9 @@ def a3(cfg: RunConfig) -> Result:
         Claim(
             "The noise spread matters: a middle sigma beats the extremes",
             "sigma = 0.5 chosen",
-            f"best sigma {best:g} ({by[best]:.2f}); 0.1: {by[0.1]:.2f}, 1.5: {by[1.5]:.2f}",
-            by[0.5] > by[0.1] and by[0.5] > by[1.5],
+            f"best sigma {best:g} ({by[best]:.2f}); 0.05: {by[0.05]:.2f}, 0.5: {by[0.5]:.2f}, "
+            f"1.5: {by[1.5]:.2f}",
+            by[0.5] > by[0.05] and by[0.5] > by[1.5],
         )
     )
     _plot_lines(res, "sigma", ["informed"], cfg, xlabel="sigma [m/s]")
@@ -373,6 +374,15 @@ def b3(cfg: RunConfig) -> Result:
             g[-1] > g[0],
         )
     )
+    u = [(r["k"], r["uniform_subgroup"]) for r in res.rows if r["uniform_subgroup"] is not None]
+    res.claims.append(
+        Claim(
+            "The remaining uniform agents improve too",
+            "the uniform group's curve rises",
+            " -> ".join(f"k={k}: {v:.2f}" for k, v in u),
+            u[-1][1] > u[0][1],
+        )
+    )
     _plot_lines(
         res,
         "k",
@@ -404,6 +414,8 @@ def swap_gap(cfg: RunConfig) -> Result:
     seeds = _seeds(cfg)
     for sd in tqdm(seeds, desc="swap-gap", file=sys.stderr):
         pos = fly(s, sd)
+        if sd == seeds[0]:
+            _plot_run(s, pos, res, cfg, "cf1 informed, cf2 uniform")
         through = []
         for i in range(2):  # crossed x = 4 inside the window's y span?
             p = pos[:, i]
@@ -471,6 +483,8 @@ def passage(cfg: RunConfig) -> Result:
     }
     for sd in tqdm(_seeds(cfg), desc="passage", file=sys.stderr):
         pos = fly(s, sd)
+        if sd == 0:
+            _plot_run(s, pos, res, cfg, "cf1-cf3 uniform, cf4-cf5 informed")
         at = (
             np.linalg.norm(pos - s.goals()[None], axis=-1).min(axis=0) <= s.episode.goal_tolerance_m
         )
@@ -533,6 +547,16 @@ def _plot_lines(
     cfg.out.mkdir(parents=True, exist_ok=True)
     fig.savefig(cfg.out / f"{res.name}.png", dpi=100)
     plt.close(fig)
+
+
+def _plot_run(s: Scenario, pos: np.ndarray, res: Result, cfg: RunConfig, what: str) -> None:
+    from coordinator.plot import plot_trajectories
+
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    labels = [f"{a.id} ({str(a.prior).split(':')[0]})" for a in s.agents]
+    plot_trajectories(
+        s, pos, cfg.out / f"{res.name}.png", title=f"{res.name}, seed 0: {what}", labels=labels
+    )
 
 
 def _plot_bars(res: Result, x: str, ys: Sequence[str], cfg: RunConfig) -> None:

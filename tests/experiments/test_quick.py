@@ -7,10 +7,8 @@ from experiments.runner import EXPERIMENTS, RunConfig, run
 
 # Claims whose direction our reproduction does not show, with the reason (docs/results.md).
 KNOWN_DIFFERENCES = {
-    (
-        "B2",
-        "Env3 is hardest for both",
-    ): "our normalization by a uniform D=2000 expert hides the drop",
+    ("B2", "Env3 is hardest for both"): "normalizing by a uniform D=2000 expert hides the drop",
+    ("B3", "The remaining uniform agents improve too"): "in our Env1 they lose a little",
 }
 
 
@@ -25,8 +23,7 @@ def test_every_experiment_writes_its_csv_and_plot(quick_results):
     assert [r.name for r in results] == list(EXPERIMENTS)
     for r in results:
         assert (out / f"{r.name}.csv").stat().st_size > 0 and r.rows
-        if r.name not in ("swap-gap", "passage"):
-            assert (out / f"{r.name}.png").read_bytes()[:4] == b"\x89PNG"
+        assert (out / f"{r.name}.png").read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
