@@ -7,6 +7,7 @@
     ibr/agent/<id>/status         `AgentStatus`
     ibr/agent/<id>/cmd            queryable: `Command` to the agent
     ibr/agent/<id>/alive          liveliness token
+    ibr/deploy/cmd                queryable: `Command` (estop, land) to the Crazyflie bridge
 
 Agent ids are validated (`bus_schemas.ids`) before they become part of a key.
 """
@@ -23,6 +24,7 @@ ALL_PLANS = f"{PREFIX}/agent/*/plan"
 ALL_STATUS = f"{PREFIX}/agent/*/status"
 ALL_ALIVE = f"{PREFIX}/agent/*/alive"
 ALL_AGENT_CMDS = f"{PREFIX}/agent/*/cmd"
+DEPLOY_CMD = f"{PREFIX}/deploy/cmd"
 
 
 def plan(agent_id: str) -> str:

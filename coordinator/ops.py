@@ -225,7 +225,7 @@ def send_command(
     payload = encode(cmd)
     targets = [keys.ALL_AGENT_CMDS if cmd.target == "*" else keys.agent_cmd(cmd.target)]
     if world_too:
-        targets.append(keys.WORLD_CMD)
+        targets += [keys.WORLD_CMD, keys.DEPLOY_CMD]  # no bridge running: no reply, no harm
     acks: list[CommandAck] = []
     for key in targets:
         replies = session.get(

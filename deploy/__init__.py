@@ -1,1 +1,1 @@
-"""Binding agents to physical Crazyflies through cflib (issue: deploy). Nothing here yet."""
+"""Binding agents to physical Crazyflies through cflib: fleet files, the bridge, safety."""

@@ -1,0 +1,173 @@
+"""The bridge against cflib's real classes, autospec'd: every call is the real API."""
+
+import threading
+import time
+from unittest import mock
+
+import numpy as np
+import pytest
+from cflib.crazyflie.commander import Commander
+from cflib.crazyflie.extpos import Extpos
+from cflib.crazyflie.high_level_commander import HighLevelCommander
+from cflib.crazyflie.param import Param
+from cflib.crazyflie.supervisor import Supervisor
+
+from deploy.bridge import Bridge, DroneLink, LinkError, connect_fleet
+from deploy.fleet import parse_fleet
+from deploy.safety import Action
+
+BOUNDS = (0, 0, 0, 8, 6, 3)
+
+
+def fleet(n=2, **safety):
+    robots = {
+        f"cf{i}": {
+            "uri": f"radio://0/80/2M/E7E7E7E70{i}",
+            "initial_position": [1.0 * i, 1, 0],
+            "type": "t",
+        }
+        for i in range(1, n + 1)
+    }
+    return parse_fleet(
+        {
+            "types": {"t": {"firmware_params": {"kalman": {"pNAcc_xy": 0.5}}}},
+            "robots": robots,
+            "safety": safety,
+        },
+        "test",
+    )
+
+
+class FakeCrazyflie:
+    """Only the sub-objects the bridge uses, each autospec'd against cflib's class."""
+
+    def __init__(self):
+        self.high_level_commander = mock.create_autospec(HighLevelCommander, instance=True)
+        self.commander = mock.create_autospec(Commander, instance=True)
+        self.supervisor = mock.create_autospec(Supervisor, instance=True)
+        self.extpos = mock.create_autospec(Extpos, instance=True)
+        self.param = mock.create_autospec(Param, instance=True)
+
+
+def factory(fail=()):
+    made = {}
+
+    def make(cfg, timeout_s):
+        if cfg.id in fail:
+            raise LinkError(f"{cfg.id} ({cfg.uri}): Cannot find a Crazyradio Dongle")
+        cf = FakeCrazyflie()
+        closer = mock.Mock()
+        made[cfg.id] = (cf, closer)
+        return DroneLink(cfg, cf, closer)
+
+    return make, made
+
+
+def flying_bridge(n=2, **safety):
+    make, made = factory()
+    f = fleet(n, **safety)
+    links, _ = connect_fleet(f, make, allow_partial=False)
+    b = Bridge(f, links, BOUNDS)
+    for i, name in enumerate(links):
+        b.on_pose(name, np.array([1.0 + i, 1.0, 0.5]), 0.0)
+    b.takeoff(0.0)
+    return b, made
+
+
+def test_takeoff_params_and_landing_use_the_real_api():
+    b, made = flying_bridge()
+    cf, _ = made["cf1"]
+    cf.param.set_value.assert_called_with("kalman.pNAcc_xy", "0.5")
+    cf.supervisor.send_arming_request.assert_called_with(True)
+    cf.high_level_commander.takeoff.assert_called_once_with(0.5, 2.0, yaw=0.0)
+    b.land_all(1.0)
+    cf.commander.send_notify_setpoint_stop.assert_called_once_with()
+    cf.high_level_commander.land.assert_called_once_with(0.0, 3.0, yaw=0.0)
+
+
+def test_setpoints_follow_the_plan_interpolated():
+    b, made = flying_bridge(1)
+    now = 2.5  # take-off done
+    b.on_pose("cf1", np.array([1.0, 1.0, 0.5]), now)
+    positions = np.array([[1.0 + 0.2 * k, 1.0, 0.5] for k in range(1, 21)])
+    b.on_plan("cf1", positions, 0.2, now)
+    b.step(now)  # the take-off phase ends
+    b.on_pose("cf1", np.array([1.0, 1.0, 0.5]), now + 0.1)
+    assert b.step(now + 0.1)["cf1"] == (Action.FLY, "ok")
+    x, y, z, yaw = made["cf1"][0].commander.send_position_setpoint.call_args.args
+    assert x == pytest.approx(1.1) and (y, z, yaw) == (1.0, 0.5, 0.0)
+    made["cf1"][0].supervisor.send_emergency_stop_watchdog.assert_called()
+
+
+def test_streaming_runs_at_the_configured_rate():
+    b, made = flying_bridge(2, setpoint_rate_hz=30.0, takeoff_duration_s=0.01)
+    stop = threading.Event()
+    t0 = time.monotonic()
+
+    def feed():
+        while not stop.is_set():
+            now = time.monotonic()
+            for i, name in enumerate(("cf1", "cf2")):
+                b.on_pose(name, np.array([1.0 + i, 1.0, 0.5]), now)
+                b.on_plan(name, np.tile([1.0 + i, 1.0, 0.5], (20, 1)), 0.2, now)
+            time.sleep(0.02)
+
+    threading.Thread(target=feed, daemon=True).start()
+    threading.Timer(1.0, stop.set).start()
+    b.run(stop)
+    elapsed = time.monotonic() - t0
+    for name in ("cf1", "cf2"):
+        rate = made[name][0].commander.send_position_setpoint.call_count / elapsed
+        assert rate >= 20, rate
+        made[name][0].high_level_commander.land.assert_called_once()  # landed on stop
+
+
+def test_hover_on_a_stale_plan_land_on_lost_tracking_estop_on_geofence_and_command():
+    b, made = flying_bridge(2, takeoff_duration_s=0.01)
+    for name in ("cf1", "cf2"):
+        b.on_plan(name, np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
+        b.on_pose(name, np.array([1.0, 1.0, 0.5]), 1.6)
+    d = b.step(1.6)  # plan 0.6 s old: hover
+    assert d["cf1"][0] == Action.HOVER and "plan stale" in d["cf1"][1]
+    made["cf1"][0].commander.send_position_setpoint.assert_called_with(1.0, 1.0, 0.5, 0.0)
+    b.on_pose("cf2", np.array([1.0, 1.0, 0.5]), 1.6)
+    d = b.step(2.0)  # no pose for 0.4 s: land
+    assert d["cf1"][0] == Action.LAND and "lost tracking" in d["cf1"][1]
+    made["cf1"][0].high_level_commander.land.assert_called_once()
+    b2, made2 = flying_bridge(2, takeoff_duration_s=0.01)
+    b2.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
+    b2.on_pose("cf1", np.array([9.0, 1.0, 0.5]), 1.0)  # outside the 8 m bounds + 0.3 m
+    assert b2.step(1.0)["cf1"][0] == Action.ESTOP
+    made2["cf1"][0].supervisor.send_emergency_stop.assert_called_once_with()
+    made2["cf2"][0].supervisor.send_emergency_stop.assert_not_called()
+    b2.on_estop()
+    b2.on_pose("cf2", np.array([1.0, 1.0, 0.5]), 1.0)
+    b2.step(1.0)
+    made2["cf2"][0].supervisor.send_emergency_stop.assert_called_once_with()
+
+
+def test_a_lost_agent_makes_its_drone_hover_then_land():
+    b, _made = flying_bridge(1, takeoff_duration_s=0.01)
+    b.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
+    b.on_alive("cf1", False, 1.0)
+    for t in (1.0, 1.5):
+        b.on_pose("cf1", np.array([1.0, 1.0, 0.5]), t)
+        b.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, t)
+    assert b.step(1.5)["cf1"] == (Action.HOVER, "agent lost")
+    b.on_pose("cf1", np.array([1.0, 1.0, 0.5]), 3.5)
+    b.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 3.5)
+    assert b.step(3.5)["cf1"] == (Action.LAND, "agent lost")
+
+
+def test_a_drone_that_fails_to_connect_aborts_or_is_left_behind():
+    make, made = factory(fail=("cf2",))
+    with pytest.raises(
+        LinkError, match=r"could not connect cf2: cf2 .*Cannot find a Crazyradio Dongle"
+    ):
+        connect_fleet(fleet(3), make, allow_partial=False)
+    for name in ("cf1", "cf3"):  # rolled back: every opened link closed
+        made[name][1].assert_called_once_with()
+    make, made = factory(fail=("cf2",))
+    links, failures = connect_fleet(fleet(3), make, allow_partial=True)
+    assert set(links) == {"cf1", "cf3"} and set(failures) == {"cf2"}
+    assert not made["cf1"][1].called
