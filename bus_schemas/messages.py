@@ -134,6 +134,7 @@ class DroneState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     collided: bool = False
     reached: bool = False
     alive: bool = True
+    tracked: bool = True  # mocap mode: a fresh pose arrived for this drone
 
 
 class WorldState(_Msg, kw_only=True):

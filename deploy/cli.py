@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import threading
 import time
 from collections.abc import Sequence
 
@@ -24,7 +25,7 @@ import numpy as np
 from bus_schemas import keys
 from bus_schemas.process import BadMessages, liveliness_change, plan_from_sample, stop_on_signals
 from bus_schemas.session import BusConfigError, add_bus_arguments, bus_from_args, open_session
-from deploy.bridge import Bridge, LinkError, cflib_factory, connect_fleet
+from deploy.bridge import Bridge, LinkError, LinkFactory, cflib_factory, connect_fleet
 from deploy.fleet import Fleet, FleetError, load_fleet
 
 log = logging.getLogger("deploy")
@@ -61,10 +62,12 @@ def check(fleet: Fleet, timeout_s: float) -> int:
     return 1 if failed else 0
 
 
-def fly(fleet: Fleet, bus, allow_partial: bool) -> int:
-    links, _ = connect_fleet(fleet, cflib_factory, allow_partial=allow_partial)
+def fly(fleet: Fleet, bus, allow_partial: bool, stop: threading.Event,
+        factory: LinkFactory = cflib_factory) -> int:  # fmt: skip
+    """Connect, take off, fly from the plans until ``stop``, land, close the links."""
+    links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
     bad = BadMessages(log)
-    with stop_on_signals() as stop, open_session(bus) as session:
+    with open_session(bus) as session:
         bridge: Bridge | None = None
         world = None
         for reply in session.get(keys.WORLD_MAP, timeout=5.0):
@@ -89,7 +92,8 @@ def fly(fleet: Fleet, bus, allow_partial: bool) -> int:
                 return
             now = time.monotonic()
             for dr in st.drones:
-                bridge.on_pose(dr.id, np.array(dr.position), now)
+                if dr.tracked:  # a lost track is no pose: the safety supervisor lands the drone
+                    bridge.on_pose(dr.id, np.array(dr.position), now)
 
         def on_plan(sample) -> None:
             plan = plan_from_sample(sample, world.horizon_steps, bad)
@@ -174,7 +178,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         fleet = load_fleet(args.fleet)
         if args.command == "check":
             return check(fleet, args.timeout_s)
-        return fly(fleet, bus_from_args(args), args.allow_partial)
+        with stop_on_signals() as stop:
+            return fly(fleet, bus_from_args(args), args.allow_partial, stop)
     except (FleetError, BusConfigError) as e:
         print(f"deploy: error: {e}", file=sys.stderr)
         return 2

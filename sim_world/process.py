@@ -81,6 +81,10 @@ class WorldConfig:
     start_timeout_s: float = 60.0
     steps: int | None = None
     bus: BusConfig = field(default_factory=BusConfig)
+    mode: str = "sim"
+    mocap_type: str = "mock"
+    mocap_host: str = ""
+    tracking_lost_s: float = 0.3
 
 
 class _Plans:
@@ -146,6 +150,49 @@ def _step_drones(
         ess.append(float(p.ess) if p is not None else 0.0)
     a = clip_speed(a, scenario.limits)  # plans are decoded untrusted input: keep them feasible
     return x + scenario.limits.dt_s * a, a, ess
+
+
+class MocapRelay:
+    """Reads rigid bodies through the `motioncapture` library (Vicon, OptiTrack, Qualisys,
+    VRPN, ..., and its ``mock`` backend) on its own thread; bodies are named like the drones."""
+
+    def __init__(self, kind: str, host: str) -> None:
+        import motioncapture
+
+        try:
+            args = {"rigid_bodies": host} if kind == "mock" else {"hostname": host}
+            self._mc = motioncapture.connect(kind, args)
+        except Exception as e:  # the library raises RuntimeError and others
+            raise ScenarioError(f"--mocap-type {kind}: cannot connect to {host!r} ({e})") from None
+        self.poses: dict[str, tuple[np.ndarray, float]] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mocap", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop reading and release the library's connection (before the process exits: its
+        C++ side aborts if torn down under a waiting thread)."""
+        self._stop.set()
+        self._thread.join(timeout=5)
+        del self._mc
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._mc.waitForNextFrame()
+            now = time.monotonic()
+            bodies = {
+                name: np.array(b.position, dtype=np.float64)
+                for name, b in self._mc.rigidBodies.items()
+            }
+            with self._lock:
+                for name, p in bodies.items():
+                    if np.isfinite(p).all():
+                        self.poses[name] = (p, now)
+
+    def snapshot(self) -> dict[str, tuple[np.ndarray, float]]:
+        with self._lock:
+            return dict(self.poses)
 
 
 def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> dict:
@@ -226,6 +273,8 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
                 break
             stop.wait(0.05)
         x = scenario.starts().astype(np.float64)
+        mocap = MocapRelay(cfg.mocap_type, cfg.mocap_host) if cfg.mode == "mocap" else None
+        tracked = np.ones(len(ids), dtype=bool)
         traj, acts, ess_log = [x.copy()], [], []
         reached = np.full(len(ids), -1)
         collided = np.zeros(len(ids), dtype=bool)
@@ -246,6 +295,7 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
                     collided=bool(collided[i]),
                     reached=bool(reached[i] >= 0),
                     alive=a in live,
+                    tracked=bool(tracked[i]),
                 )
                 for i, a in enumerate(ids)
             ]
@@ -255,6 +305,7 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
                     t_s=tick * scenario.limits.dt_s,
                     stamp_ns=time.time_ns(),
                     clock=cfg.clock,
+                    mode=cfg.mode,
                     drones=drones,
                     done=done,
                     reason=why,
@@ -313,7 +364,19 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
             seen_alive |= live
             # A lost agent's plan is not executed, however fresh: its drone holds.
             snapshot = {a: p for a, p in snapshot.items() if a in live}
-            x, v, ess = _step_drones(x, snapshot, ids, tick, scenario)
+            if mocap is None:
+                x, v, ess = _step_drones(x, snapshot, ids, tick, scenario)
+            else:  # the drones fly themselves: the world relays where they are
+                poses, now = mocap.snapshot(), time.monotonic()
+                x_new = x.copy()
+                for i, a in enumerate(ids):
+                    p = poses.get(a)
+                    tracked[i] = p is not None and now - p[1] <= cfg.tracking_lost_s
+                    if p is not None:
+                        x_new[i] = p[0]
+                v = (x_new - x) / scenario.limits.dt_s
+                x = x_new
+                ess = [float(snapshot[a].ess) if a in snapshot else 0.0 for a in ids]
             tick += 1
             collided = world.collisions(x)
             at_goal = np.linalg.norm(x - goals, axis=1) <= scenario.episode.goal_tolerance_m
@@ -331,6 +394,8 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
             reason = "emergency stop"
         elif stop.is_set():
             reason = "interrupted"
+        if mocap is not None:
+            mocap.close()
         pub.put(state(tick, done=True, why=reason))
         time.sleep(0.05)  # let the last state leave before the session closes
     record.update(
@@ -362,6 +427,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--start-timeout-s", type=float, default=60.0, help="wait for the agents at most"
     )
     p.add_argument("--steps", type=int, help="override T")
+    p.add_argument(
+        "--world-mode",
+        choices=["sim", "mocap"],
+        default="sim",
+        help="sim: simulate the drones; mocap: relay motion-capture poses",
+    )
+    p.add_argument(
+        "--mocap-type",
+        default="mock",
+        help="motioncapture backend: mock, vicon, optitrack, qualisys, vrpn, ...",
+    )
+    p.add_argument(
+        "--mocap-host",
+        default="",
+        help="backend host, or for mock its rigid bodies: 'cf1(x,y,z,qx,qy,qz,qw);...'",
+    )
+    p.add_argument(
+        "--tracking-lost-s", type=float, default=0.3, help="mocap: a pose older than this is lost"
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
     args = p.parse_args(argv)
@@ -378,6 +462,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             start_timeout_s=args.start_timeout_s,
             steps=args.steps,
             bus=bus_from_args(args),
+            mode=args.world_mode,
+            mocap_type=args.mocap_type,
+            mocap_host=args.mocap_host,
+            tracking_lost_s=args.tracking_lost_s,
         )
         scenario = load_scenario(cfg.scenario).with_overrides(steps=cfg.steps)
         if cfg.record is not None and not cfg.record.parent.is_dir():

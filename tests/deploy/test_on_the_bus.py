@@ -1,0 +1,105 @@
+"""The deploy layer on a live bus: the world relaying motion capture (motioncapture's mock
+backend), and the bridge flying autospec'd Crazyflies from real agents' plans."""
+
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bus_schemas import keys
+from bus_schemas.messages import WorldState, decode
+from bus_schemas.session import BusConfig
+from deploy.cli import fly
+from deploy.fleet import parse_fleet
+from tests.deploy.test_bridge import factory
+from tests.runtime.conftest import (
+    bus,  # noqa: F401 - the fixture
+    child_env,
+)
+
+
+def test_the_world_relays_motion_capture_poses(bus):  # noqa: F811
+    bodies = "cf1(1.5,3.0,1.2,0,0,0,1);cf2(6.5,3.0,0.8,0,0,0,1)"
+    states = []
+    bus.router.declare_subscriber(
+        keys.WORLD_STATE, lambda s: states.append(decode(s.payload.to_bytes(), WorldState, key="k"))
+    )
+    bus.world(
+        "swap-gap",
+        "--world-mode",
+        "mocap",
+        "--mocap-type",
+        "mock",
+        "--mocap-host",
+        bodies,
+        "--start-timeout-s",
+        "0.5",
+        "--steps",
+        "10",
+    )
+    assert bus.procs["world"].wait(timeout=60) == 0, bus.logs()
+    late = [s for s in states if s.tick >= 2]
+    assert late and all(s.mode == "mocap" for s in late)
+    pos = {d.id: d.position for d in late[-1].drones}
+    assert set(pos) == {"cf1", "cf2"}  # the library reports float32 positions
+    np.testing.assert_allclose(pos["cf1"], (1.5, 3.0, 1.2), atol=1e-6)
+    np.testing.assert_allclose(pos["cf2"], (6.5, 3.0, 0.8), atol=1e-6)
+    assert all(d.tracked for d in late[-1].drones)
+
+
+def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):  # noqa: F811
+    bus.world("swap-gap", "--steps", "100000")
+    bus.agent("cf1", "swap-gap", "--max-rate-hz", "20")
+    bus.agent("cf2", "swap-gap", "--max-rate-hz", "20")
+    bus.wait_status(
+        lambda s: {"cf1", "cf2"} <= set(s) and all(st.plan_seq > 3 for st in s.values())
+    )
+    fleet = parse_fleet(
+        {
+            "types": {"t": {}},
+            "safety": {"takeoff_duration_s": 0.5},
+            "robots": {
+                a: {
+                    "uri": f"radio://0/80/2M/E7E7E7E70{i}",
+                    "initial_position": [0, 0, 0],
+                    "type": "t",
+                }
+                for i, a in enumerate(("cf1", "cf2"), start=1)
+            },
+        },
+        "test",
+    )
+    make, made = factory()
+    stop = threading.Event()
+    t = threading.Thread(
+        target=fly, args=(fleet, BusConfig(connect=(bus.endpoint,)), False, stop, make), daemon=True
+    )
+    t.start()
+    time.sleep(3.0)
+    for a in ("cf1", "cf2"):
+        cf = made[a][0]
+        cf.high_level_commander.takeoff.assert_called_once()
+        assert cf.commander.send_position_setpoint.call_count > 30  # streaming after take-off
+        assert cf.extpos.send_extpos.call_count > 5  # poses forwarded
+        x, y, z = cf.extpos.send_extpos.call_args.args
+        assert 0 < x < 8 and 0 < y < 6 and 0 < z < 3
+    script = Path(sys.executable).with_name("coordinator")
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    out = subprocess.run(
+        [*cmd, "estop", "--all", "--connect", bus.endpoint],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=child_env(),
+    )
+    assert out.returncode == 0 and "deploy: ok: done" in out.stdout, out.stdout + out.stderr
+    time.sleep(0.3)
+    for a in ("cf1", "cf2"):
+        made[a][0].supervisor.send_emergency_stop.assert_called_once_with()
+    stop.set()
+    t.join(timeout=10)
+    assert not t.is_alive()
+    assert np.isfinite(made["cf1"][0].commander.send_position_setpoint.call_args.args).all()
