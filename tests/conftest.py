@@ -3,16 +3,20 @@ import pytest
 
 def pytest_addoption(parser):
     parser.addoption("--run-slow", action="store_true", help="also run the long sweeps")
+    parser.addoption(
+        "--run-hardware", action="store_true", help="also run the tests that need a Crazyflie"
+    )
 
 
 def pytest_collection_modifyitems(config, items):
-    if config.getoption("--run-slow"):
+    if not config.getoption("--run-slow"):
+        skip = pytest.mark.skip(reason="long sweep: run with --run-slow")
+        for item in items:
+            if "slow" in item.keywords:
+                item.add_marker(skip)
+    if config.getoption("--run-hardware"):
         return
-    skip = pytest.mark.skip(reason="long sweep: run with --run-slow")
-    for item in items:
-        if "slow" in item.keywords:
-            item.add_marker(skip)
-    hw = pytest.mark.skip(reason="needs Crazyflie hardware")
+    hw = pytest.mark.skip(reason="needs Crazyflie hardware: run with --run-hardware")
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(hw)
