@@ -234,8 +234,10 @@ class AgentNode:
             zenoh.handlers.RingChannel(RING_PLANS),
             allowed_origin=zenoh.Locality.REMOTE,
         )
-        Receiver(states, self.inbox.on_state, log, "states").start()
-        Receiver(plans, self.inbox.on_plan, log, "plans").start()
+        self.receivers = [Receiver(states, self.inbox.on_state, log, "states"),
+                          Receiver(plans, self.inbox.on_plan, log, "plans")]  # fmt: skip
+        for r in self.receivers:
+            r.start()
         s.liveliness().declare_subscriber(keys.ALL_ALIVE, self.inbox.on_alive, history=True)
         self.plan_pub = s.declare_publisher(
             keys.plan(self.id),
@@ -496,12 +498,17 @@ def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
     seed = scenario.episode.seed if cfg.seed is None else cfg.seed
     D = mine.num_samples if cfg.samples is None else cfg.samples
     bad = BadMessages(log)
+    node = None
     with open_session(cfg.bus) as session:
         world = fetch_map(session, cfg.map_timeout_s, stop, bad)
         if cfg.id not in [a.id for a in world.agents]:
             raise AgentStartError(f"agent {cfg.id!r} is not in the world's map ({world.scenario})")
         node = AgentNode(cfg, session, world, prior, beta, goal, D, seed, bad)
         node.run(stop)
+    # The session is closed: the receivers' recv() ends; join them before the interpreter
+    # exits, which would otherwise tear them down inside Zenoh and abort the process.
+    for r in node.receivers if node is not None else []:
+        r.join(timeout=2.0)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

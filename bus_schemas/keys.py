@@ -8,6 +8,7 @@
     ibr/agent/<id>/cmd            queryable: `Command` to the agent
     ibr/agent/<id>/alive          liveliness token
     ibr/deploy/cmd                queryable: `Command` (estop, land) to the Crazyflie bridge
+    ibr/deploy/status             `DeployStatus`: each Crazyflie's phase, battery, link, supervisor
 
 Agent ids are validated (`bus_schemas.ids`) before they become part of a key.
 """
@@ -25,6 +26,8 @@ ALL_STATUS = f"{PREFIX}/agent/*/status"
 ALL_ALIVE = f"{PREFIX}/agent/*/alive"
 ALL_AGENT_CMDS = f"{PREFIX}/agent/*/cmd"
 DEPLOY_CMD = f"{PREFIX}/deploy/cmd"
+DEPLOY_STATUS = f"{PREFIX}/deploy/status"
+DEPLOY_ALIVE = f"{PREFIX}/deploy/alive"
 
 
 def plan(agent_id: str) -> str:

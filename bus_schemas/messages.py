@@ -198,6 +198,27 @@ class AgentStatus(_Msg, kw_only=True):
     bad_messages: dict[Text, int] = {}
 
 
+class DroneTelemetry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """One Crazyflie as the bridge sees it: flight phase, safety action and reason, and what
+    cflib logging reports (battery [V], radio RSSI [dBm, as the firmware's radio.rssi], the
+    supervisor's state bitfield)."""
+
+    id: Text
+    phase: Text
+    action: Text
+    reason: Text = ""
+    battery_v: float | None = None
+    link_rssi: float | None = None
+    supervisor: int | None = None
+
+
+class DeployStatus(_Msg, kw_only=True):
+    """The Crazyflie bridge's periodic status."""
+
+    stamp_ns: int
+    drones: Annotated[list[DroneTelemetry], msgspec.Meta(max_length=MAX_AGENTS)]
+
+
 CommandKind = Literal[
     "status", "set-prior", "set-beta", "set-goal", "pause", "resume", "land", "estop"
 ]
@@ -227,7 +248,8 @@ class CommandAck(_Msg, kw_only=True):
 
 
 MESSAGE_TYPES: dict[str, type[_Msg]] = {
-    t.__name__: t for t in (WorldMap, WorldState, Plan, AgentStatus, Command, CommandAck)
+    t.__name__: t
+    for t in (WorldMap, WorldState, Plan, AgentStatus, Command, CommandAck, DeployStatus)
 }
 
 _encoder = msgspec.msgpack.Encoder()

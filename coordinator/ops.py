@@ -15,6 +15,7 @@ from bus_schemas.messages import (
     AgentStatus,
     Command,
     CommandAck,
+    DeployStatus,
     SchemaError,
     WorldMap,
     WorldState,
@@ -52,7 +53,7 @@ def _world_map(session, timeout_s: float) -> WorldMap | None:
     return None
 
 
-def collect_status(session, *, wait_s: float = 1.0) -> dict[str, Any]:
+def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
     """One snapshot of the team: the world's tick, clock and mode, and a row per agent.
 
     Agents are those of the world map, those holding a liveliness token, and those whose status
@@ -78,18 +79,34 @@ def collect_status(session, *, wait_s: float = 1.0) -> dict[str, Any]:
         with lock:
             latest["state"] = st
 
+    def on_deploy(sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), DeployStatus, key=keys.DEPLOY_STATUS)
+        except SchemaError:
+            return
+        with lock:
+            latest["deploy"] = st
+
     session.declare_subscriber(keys.ALL_STATUS, on_status)
+    session.declare_subscriber(keys.DEPLOY_STATUS, on_deploy)
     session.declare_subscriber(keys.WORLD_STATE, on_state)
     world = _world_map(session, 0.5)
     alive = _alive_ids(session, 0.5)
+    bridge = any(r.ok is not None for r in session.liveliness().get(keys.DEPLOY_ALIVE, timeout=0.3))
     t_end = time.monotonic() + wait_s
     while time.monotonic() < t_end:
         with lock:
-            if alive <= set(statuses) and ("state" in latest or world is None):
+            if (
+                alive <= set(statuses)
+                and ("state" in latest or world is None)
+                and ("deploy" in latest or not bridge)
+            ):
                 break
         time.sleep(0.02)
     with lock:
         statuses, state = dict(statuses), latest.get("state")
+        deploy = latest.get("deploy")
+    flight = {d.id: d for d in deploy.drones} if deploy is not None else {}
     ids = [a.id for a in world.agents] if world else []
     ids += sorted((alive | set(statuses)) - set(ids))
     dt = world.dt_s if world else 0.0
@@ -123,6 +140,16 @@ def collect_status(session, *, wait_s: float = 1.0) -> dict[str, Any]:
                     "peers_alive": st.peers_alive,
                 }
             )
+        f = flight.get(a)
+        if f is not None:  # a Crazyflie flies for this agent
+            row["flight"] = {
+                "phase": f.phase,
+                "action": f.action,
+                "reason": f.reason,
+                "battery_v": f.battery_v,
+                "link_rssi": f.link_rssi,
+                "supervisor": f.supervisor,
+            }
         rows.append(row)
     return {
         "world": None
@@ -171,6 +198,13 @@ def format_status(snap: dict[str, Any]) -> str:
             f"{model:<8} {f(r['distance_to_goal_m'], '.2f'):>7}m {f(r['plan_age_s'], '.1f'):>7}s "
             f"{r['plan_rate_hz']:>5.1f}Hz {r['ess']:>7.1f} {r['bad_messages']:>5}"
         )
+        fl = r.get("flight")
+        if fl is not None:
+            lines.append(
+                f"{'':<8} crazyflie: {fl['phase']}, {fl['action']} ({fl['reason']}), "
+                f"battery {f(fl['battery_v'], '.2f')} V, rssi {f(fl['link_rssi'], 'g')}, "
+                f"supervisor {f(fl['supervisor'], 'd')}"
+            )
     return "\n".join(lines)
 
 

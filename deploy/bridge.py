@@ -70,6 +70,25 @@ class DroneLink:
     def extpos(self, p: np.ndarray) -> None:
         self.cf.extpos.send_extpos(float(p[0]), float(p[1]), float(p[2]))
 
+    def start_telemetry(self, on_data: Callable[[str, dict], None], period_ms: int = 500) -> None:
+        """Log battery, radio RSSI and the supervisor's state through cflib logging."""
+        from cflib.crazyflie.log import LogConfig
+
+        conf = LogConfig(name="ibr-telemetry", period_in_ms=period_ms)
+        for name, kind in (
+            ("pm.vbat", "float"),
+            ("radio.rssi", "uint8_t"),
+            ("supervisor.info", "uint16_t"),
+        ):
+            conf.add_variable(name, kind)
+        conf.data_received_cb.add_callback(lambda _ts, data, _conf: on_data(self.cfg.id, data))
+        self.cf.log.add_config(conf)
+        self.telemetry = conf
+        try:
+            conf.start()
+        except (AttributeError, KeyError) as e:  # not in this firmware's TOC, or no link
+            log.warning("%s: telemetry not started: %s", self.cfg.id, e)
+
     def close(self) -> None:
         self._close()
 
@@ -165,6 +184,10 @@ class _Drone:
     alive: bool = True
     lost_since: float | None = None
     battery_v: float | None = None
+    link_rssi: float | None = None
+    supervisor: int | None = None
+    action: str = "-"
+    reason: str = ""
     hover_at: np.ndarray | None = None
     reasons: list[str] = field(default_factory=list)
 
@@ -207,9 +230,34 @@ class Bridge:
     def on_estop(self) -> None:
         self.estop_requested = True
 
+    def on_telemetry(self, drone: str, data: dict) -> None:
+        d = self.drones.get(drone)
+        if d is None:
+            return
+        with self.lock:
+            if "pm.vbat" in data:
+                d.battery_v = float(data["pm.vbat"])
+            if "radio.rssi" in data:
+                d.link_rssi = float(data["radio.rssi"])
+            if "supervisor.info" in data:
+                d.supervisor = int(data["supervisor.info"])
+
+    def status(self) -> list[dict]:
+        """Each drone's phase, last safety decision and telemetry (for `DeployStatus`)."""
+        with self.lock:
+            return [{"id": k, "phase": d.phase, "action": d.action, "reason": d.reason,
+                     "battery_v": d.battery_v, "link_rssi": d.link_rssi, "supervisor": d.supervisor}
+                    for k, d in self.drones.items()]  # fmt: skip
+
     # --- flight --------------------------------------------------------------------------------
+    def missing_inputs(self) -> list[str]:
+        """Drones without a pose or a plan yet: taking off without them would land at once."""
+        with self.lock:
+            return [k for k, d in self.drones.items() if d.position is None or d.plan is None]
+
     def takeoff(self, now: float) -> None:
         for d in self.drones.values():
+            d.link.start_telemetry(self.on_telemetry)
             d.link.apply_params()
             d.link.arm(True)
             d.link.takeoff(self.safety.takeoff_height_m, self.safety.takeoff_duration_s)
@@ -248,6 +296,7 @@ class Bridge:
                 else:
                     d.phase, d.phase_since = "flying", now
             out[name] = (action, why)
+            d.action, d.reason = action.name.lower(), why
             if action == Action.ESTOP:
                 d.link.estop()
                 d.phase = "stopped"

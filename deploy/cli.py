@@ -29,6 +29,7 @@ from deploy.bridge import Bridge, LinkError, LinkFactory, cflib_factory, connect
 from deploy.fleet import Fleet, FleetError, load_fleet
 
 log = logging.getLogger("deploy")
+START_WAIT_S = 15.0  # for every drone's first pose and plan before take-off
 
 
 def check(fleet: Fleet, timeout_s: float) -> int:
@@ -146,8 +147,30 @@ def fly(fleet: Fleet, bus, allow_partial: bool, stop: threading.Event,
         session.declare_subscriber(keys.ALL_PLANS, on_plan)
         session.liveliness().declare_subscriber(keys.ALL_ALIVE, on_alive, history=True)
         session.declare_queryable(keys.DEPLOY_CMD, on_cmd)
+        status_pub = session.declare_publisher(keys.DEPLOY_STATUS)
+        token = session.liveliness().declare_token(keys.DEPLOY_ALIVE)  # tells status to wait for us
+
+        def publish_status() -> None:
+            from bus_schemas.messages import DeployStatus, DroneTelemetry, encode
+
+            while not stop.wait(0.5):
+                drones = [DroneTelemetry(**d) for d in bridge.status()]
+                status_pub.put(encode(DeployStatus(stamp_ns=time.time_ns(), drones=drones)))
+
+        threading.Thread(target=publish_status, name="deploy-status", daemon=True).start()
+        t_end = time.monotonic() + START_WAIT_S
+        while bridge.missing_inputs() and time.monotonic() < t_end and not stop.is_set():
+            stop.wait(0.05)
+        missing = bridge.missing_inputs()
+        if missing:
+            log.error("no pose or plan for %s after %.0f s: not taking off", missing, START_WAIT_S)
+            for link in links.values():
+                link.close()
+            token.undeclare()
+            return 1
         bridge.takeoff(time.monotonic())
         bridge.run(stop)
+        token.undeclare()
         time.sleep(fleet.safety.land_duration_s)
         for link in links.values():
             link.close()

@@ -255,7 +255,8 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
         session.declare_queryable(keys.WORLD_MAP, serve_map)
         session.declare_queryable(keys.WORLD_CMD, on_command)
         ring = session.declare_subscriber(keys.ALL_PLANS, zenoh.handlers.RingChannel(4096))
-        Receiver(ring, plans.on_sample, log, "plans").start()
+        receiver = Receiver(ring, plans.on_sample, log, "plans")
+        receiver.start()
         session.liveliness().declare_subscriber(keys.ALL_ALIVE, alive.on_sample, history=True)
         pub = session.declare_publisher(
             keys.WORLD_STATE,
@@ -397,7 +398,8 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
         if mocap is not None:
             mocap.close()
         pub.put(state(tick, done=True, why=reason))
-        time.sleep(0.05)  # let the last state leave before the session closes
+        time.sleep(0.3)  # let the last state and any command reply leave before the session closes
+    receiver.join(timeout=2.0)  # the session closed; see agent/node.py
     record.update(
         {
             "steps": len(acts),

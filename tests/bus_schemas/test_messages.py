@@ -14,7 +14,9 @@ from bus_schemas.messages import (
     Array,
     Command,
     CommandAck,
+    DeployStatus,
     DroneState,
+    DroneTelemetry,
     Plan,
     SchemaError,
     WorldMap,
@@ -108,6 +110,20 @@ EXAMPLES = [
     ),
     Command(cmd_id=2, kind="estop", target="*"),
     CommandAck(cmd_id=1, agent_id="cf1", ok=False, message="model hash mismatch"),
+    DeployStatus(
+        stamp_ns=9,
+        drones=[
+            DroneTelemetry(
+                id="cf1",
+                phase="flying",
+                action="fly",
+                reason="ok",
+                battery_v=3.9,
+                link_rssi=40.0,
+                supervisor=6,
+            )
+        ],
+    ),
 ]
 
 

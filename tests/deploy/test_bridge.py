@@ -9,6 +9,7 @@ import pytest
 from cflib.crazyflie.commander import Commander
 from cflib.crazyflie.extpos import Extpos
 from cflib.crazyflie.high_level_commander import HighLevelCommander
+from cflib.crazyflie.log import Log
 from cflib.crazyflie.param import Param
 from cflib.crazyflie.supervisor import Supervisor
 
@@ -47,6 +48,7 @@ class FakeCrazyflie:
         self.supervisor = mock.create_autospec(Supervisor, instance=True)
         self.extpos = mock.create_autospec(Extpos, instance=True)
         self.param = mock.create_autospec(Param, instance=True)
+        self.log = mock.create_autospec(Log, instance=True)
 
 
 def factory(fail=()):
@@ -171,3 +173,20 @@ def test_a_drone_that_fails_to_connect_aborts_or_is_left_behind():
     links, failures = connect_fleet(fleet(3), make, allow_partial=True)
     assert set(links) == {"cf1", "cf3"} and set(failures) == {"cf2"}
     assert not made["cf1"][1].called
+
+
+def test_telemetry_from_cflib_logging_feeds_status_and_safety():
+    b, made = flying_bridge(1, takeoff_duration_s=0.01)
+    cf = made["cf1"][0]
+    (conf,), _ = cf.log.add_config.call_args
+    assert {v.name for v in conf.variables} == {"pm.vbat", "radio.rssi", "supervisor.info"}
+    conf.data_received_cb.call(
+        1234, {"pm.vbat": 3.95, "radio.rssi": 40, "supervisor.info": 6}, conf
+    )
+    st = b.status()[0]
+    assert (st["battery_v"], st["link_rssi"], st["supervisor"]) == (3.95, 40.0, 6)
+    b.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
+    b.on_pose("cf1", np.array([1.0, 1.0, 0.5]), 1.0)
+    conf.data_received_cb.call(1235, {"pm.vbat": 3.5}, conf)  # below the type's 3.7 V
+    assert b.step(1.0)["cf1"] == (Action.LAND, "battery 3.50 V below critical")
+    assert b.status()[0]["action"] == "land"

@@ -1,6 +1,7 @@
 """The deploy layer on a live bus: the world relaying motion capture (motioncapture's mock
 backend), and the bridge flying autospec'd Crazyflies from real agents' plans."""
 
+import json
 import subprocess
 import sys
 import threading
@@ -60,7 +61,7 @@ def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):  # noqa: F
     fleet = parse_fleet(
         {
             "types": {"t": {}},
-            "safety": {"takeoff_duration_s": 0.5},
+            "safety": {"takeoff_duration_s": 0.5, "tracking_lost_s": 1.0},
             "robots": {
                 a: {
                     "uri": f"radio://0/80/2M/E7E7E7E70{i}",
@@ -86,8 +87,25 @@ def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):  # noqa: F
         assert cf.extpos.send_extpos.call_count > 5  # poses forwarded
         x, y, z = cf.extpos.send_extpos.call_args.args
         assert 0 < x < 8 and 0 < y < 6 and 0 < z < 3
+    (conf,), _ = made["cf1"][
+        0
+    ].log.add_config.call_args  # cflib logging, as the radio would fill it
+    conf.data_received_cb.call(1, {"pm.vbat": 3.93, "radio.rssi": 35, "supervisor.info": 6}, conf)
     script = Path(sys.executable).with_name("coordinator")
     cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    time.sleep(0.7)  # one deploy status period
+    st = subprocess.run(
+        [*cmd, "status", "--json", "--connect", bus.endpoint],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=child_env(),
+    )
+    rows = {r["id"]: r for r in json.loads(st.stdout)["agents"]}
+    assert rows["cf1"]["flight"]["phase"] == "flying", rows["cf1"]["flight"]
+    assert rows["cf1"]["flight"]["battery_v"] == 3.93
+    assert rows["cf1"]["flight"]["link_rssi"] == 35.0 and rows["cf1"]["flight"]["supervisor"] == 6
+    assert rows["cf2"]["flight"]["action"] == "fly"
     out = subprocess.run(
         [*cmd, "estop", "--all", "--connect", bus.endpoint],
         capture_output=True,
