@@ -20,7 +20,8 @@ import numpy as np
 
 from agent.priors.spec import PriorSpec, PriorSpecError, parse_prior_spec
 from bus_schemas import keys
-from bus_schemas.messages import Command, CommandAck, SchemaError, decode, encode
+from bus_schemas.messages import Command, CommandAck
+from bus_schemas.process import answer_command
 
 if TYPE_CHECKING:
     from agent.node import AgentNode
@@ -40,20 +41,7 @@ class CommandHandler:
 
     def on_query(self, query) -> None:
         node = self.node
-        with query:
-            payload = query.payload
-            try:
-                cmd = decode(
-                    b"" if payload is None else payload.to_bytes(),
-                    Command,
-                    key=keys.agent_cmd(node.id),
-                )
-            except SchemaError as e:
-                node.bad.add(e.kind, "coordinator", str(e))
-                ack = CommandAck(cmd_id=0, agent_id=node.id, ok=False, message=str(e)[:1000])
-            else:
-                ack = self.apply(cmd)
-            query.reply(keys.agent_cmd(node.id), encode(ack), encoding="application/msgpack")
+        ack = answer_command(query, keys.agent_cmd(node.id), node.id, node.bad, self.apply)
         if ack.ok:
             node.publish_status()  # `coordinator status` sees the change at once
 

@@ -234,8 +234,10 @@ class AgentNode:
             zenoh.handlers.RingChannel(RING_PLANS),
             allowed_origin=zenoh.Locality.REMOTE,
         )
-        self.receivers = [Receiver(states, self.inbox.on_state, log, "states"),
-                          Receiver(plans, self.inbox.on_plan, log, "plans")]  # fmt: skip
+        self.receivers = [
+            Receiver(states, self.inbox.on_state, log, "states"),
+            Receiver(plans, self.inbox.on_plan, log, "plans"),
+        ]
         for r in self.receivers:
             r.start()
         s.liveliness().declare_subscriber(keys.ALL_ALIVE, self.inbox.on_alive, history=True)

@@ -125,3 +125,26 @@ def liveliness_change(sample) -> tuple[str, bool] | None:
     except InvalidAgentIdError:
         return None
     return agent, sample.kind == zenoh.SampleKind.PUT
+
+
+def answer_command(query, key: str, responder: str, bad: BadMessages, handle):
+    """Decode the `Command` in a Zenoh query, act on it with ``handle(cmd) -> CommandAck`` and
+    reply with the ack. A command that does not decode is counted and answered with a refusal.
+
+    Returns:
+        The ack sent.
+    """
+    from bus_schemas.messages import Command, CommandAck, SchemaError, decode, encode
+
+    with query:
+        try:
+            cmd = decode(
+                b"" if query.payload is None else query.payload.to_bytes(), Command, key=key
+            )
+        except SchemaError as e:
+            bad.add(e.kind, "coordinator", str(e))
+            ack = CommandAck(cmd_id=0, agent_id=responder, ok=False, message=str(e)[:1000])
+        else:
+            ack = handle(cmd)
+        query.reply(key, encode(ack), encoding="application/msgpack")
+    return ack

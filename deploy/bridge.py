@@ -245,9 +245,18 @@ class Bridge:
     def status(self) -> list[dict]:
         """Each drone's phase, last safety decision and telemetry (for `DeployStatus`)."""
         with self.lock:
-            return [{"id": k, "phase": d.phase, "action": d.action, "reason": d.reason,
-                     "battery_v": d.battery_v, "link_rssi": d.link_rssi, "supervisor": d.supervisor}
-                    for k, d in self.drones.items()]  # fmt: skip
+            return [
+                {
+                    "id": k,
+                    "phase": d.phase,
+                    "action": d.action,
+                    "reason": d.reason,
+                    "battery_v": d.battery_v,
+                    "link_rssi": d.link_rssi,
+                    "supervisor": d.supervisor,
+                }
+                for k, d in self.drones.items()
+            ]
 
     # --- flight --------------------------------------------------------------------------------
     def missing_inputs(self) -> list[str]:

@@ -23,7 +23,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from bus_schemas import keys
-from bus_schemas.process import BadMessages, liveliness_change, plan_from_sample, stop_on_signals
+from bus_schemas.process import (
+    BadMessages,
+    answer_command,
+    liveliness_change,
+    plan_from_sample,
+    stop_on_signals,
+)
 from bus_schemas.session import BusConfigError, add_bus_arguments, bus_from_args, open_session
 from deploy.bridge import Bridge, LinkError, LinkFactory, cflib_factory, connect_fleet
 from deploy.fleet import Fleet, FleetError, load_fleet
@@ -63,8 +69,13 @@ def check(fleet: Fleet, timeout_s: float) -> int:
     return 1 if failed else 0
 
 
-def fly(fleet: Fleet, bus, allow_partial: bool, stop: threading.Event,
-        factory: LinkFactory = cflib_factory) -> int:  # fmt: skip
+def fly(
+    fleet: Fleet,
+    bus,
+    allow_partial: bool,
+    stop: threading.Event,
+    factory: LinkFactory = cflib_factory,
+) -> int:
     """Connect, take off, fly from the plans until ``stop``, land, close the links."""
     links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
     bad = BadMessages(log)
@@ -111,37 +122,24 @@ def fly(fleet: Fleet, bus, allow_partial: bool, stop: threading.Event,
             if change is not None:
                 bridge.on_alive(change[0], change[1], time.monotonic())
 
-        def on_cmd(query) -> None:
-            from bus_schemas.messages import Command, CommandAck, SchemaError, decode, encode
+        def deploy_command(cmd):
+            from bus_schemas.messages import CommandAck
 
-            with query:
-                try:
-                    cmd = decode(
-                        b"" if query.payload is None else query.payload.to_bytes(),
-                        Command,
-                        key=keys.DEPLOY_CMD,
-                    )
-                except SchemaError as e:
-                    bad.add(e.kind, "coordinator", str(e))
-                    return
-                ok = cmd.kind in ("estop", "land")
-                if cmd.kind == "estop":
-                    bridge.on_estop()
-                elif cmd.kind == "land":
-                    bridge.land_all(time.monotonic())
-                query.reply(
-                    keys.DEPLOY_CMD,
-                    encode(
-                        CommandAck(
-                            cmd_id=cmd.cmd_id,
-                            agent_id="deploy",
-                            ok=ok,
-                            message="done"
-                            if ok
-                            else f"deploy takes estop and land, not {cmd.kind}",
-                        )
-                    ),
+            if cmd.kind == "estop":
+                bridge.on_estop()
+            elif cmd.kind == "land":
+                bridge.land_all(time.monotonic())
+            else:
+                return CommandAck(
+                    cmd_id=cmd.cmd_id,
+                    agent_id="deploy",
+                    ok=False,
+                    message=f"deploy takes estop and land, not {cmd.kind}",
                 )
+            return CommandAck(cmd_id=cmd.cmd_id, agent_id="deploy", ok=True, message="done")
+
+        def on_cmd(query) -> None:
+            answer_command(query, keys.DEPLOY_CMD, "deploy", bad, deploy_command)
 
         session.declare_subscriber(keys.WORLD_STATE, on_state)
         session.declare_subscriber(keys.ALL_PLANS, on_plan)

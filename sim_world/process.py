@@ -36,14 +36,13 @@ from bus_schemas.messages import (
     CommandAck,
     DroneState,
     Plan,
-    SchemaError,
     WorldState,
-    decode,
     encode,
 )
 from bus_schemas.process import (
     BadMessages,
     Receiver,
+    answer_command,
     liveliness_change,
     plan_from_sample,
     stop_on_signals,
@@ -218,32 +217,20 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
 
     estop = threading.Event()
 
+    def world_command(cmd: Command) -> CommandAck:
+        if cmd.kind != "estop":
+            return CommandAck(
+                cmd_id=cmd.cmd_id,
+                agent_id="world",
+                ok=False,
+                message=f"the world takes estop only, not {cmd.kind}",
+            )
+        estop.set()
+        log.warning("emergency stop: every drone holds and the episode ends")
+        return CommandAck(cmd_id=cmd.cmd_id, agent_id="world", ok=True, message="stopped")
+
     def on_command(query) -> None:
-        with query:
-            try:
-                cmd = decode(
-                    b"" if query.payload is None else query.payload.to_bytes(),
-                    Command,
-                    key=keys.WORLD_CMD,
-                )
-            except SchemaError as e:
-                bad.add(e.kind, "coordinator", str(e))
-                ack = CommandAck(cmd_id=0, agent_id="world", ok=False, message=str(e)[:1000])
-            else:
-                if cmd.kind == "estop":
-                    estop.set()
-                    log.warning("emergency stop: every drone holds and the episode ends")
-                    ack = CommandAck(
-                        cmd_id=cmd.cmd_id, agent_id="world", ok=True, message="stopped"
-                    )
-                else:
-                    ack = CommandAck(
-                        cmd_id=cmd.cmd_id,
-                        agent_id="world",
-                        ok=False,
-                        message=f"the world takes estop only, not {cmd.kind}",
-                    )
-            query.reply(keys.WORLD_CMD, encode(ack), encoding="application/msgpack")
+        answer_command(query, keys.WORLD_CMD, "world", bad, world_command)
 
     record: dict = {
         "scenario": scenario.name,

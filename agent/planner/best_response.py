@@ -126,32 +126,16 @@ def sample_utilities(
     peers = np.ascontiguousarray(p.peers, dtype=np.float64)
     goal = np.ascontiguousarray(p.goal, dtype=np.float64)
     x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
+    # The arguments every kernel shares: the world, the dynamics' limits, the reward weights.
+    world = (obs.spheres, obs.boxes, obs.bounds, peers)
+    dyn = (lim.dt_s, lim.speed_min_mps, lim.speed_max_mps)
+    rew = (w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m)
     if not prior.closed_loop:
-        return open_loop_utilities(
-            x0,
-            A_bar,
-            dA,
-            goal,
-            obs.spheres,
-            obs.boxes,
-            obs.bounds,
-            peers,
-            lim.dt_s,
-            lim.speed_min_mps,
-            lim.speed_max_mps,
-            w.goal_weight,
-            w.collision_weight,
-            w.safety_radius_m,
-            w.separation_m,
-        )
+        return open_loop_utilities(x0, A_bar, dA, goal, *world, *dyn, *rew)
     mlp = getattr(prior, "compiled_mlp", None)
     if mlp is not None:  # an MLP policy: the fused kernel runs it inside the rollout
         Wp, c1 = prior.folded_first_layer(goal)
-        return mlp_closed_loop_utilities(
-            x0,
-            A_bar,
-            dA,
-            goal,
+        policy = (
             Wp,
             c1,
             mlp.W2,
@@ -160,18 +144,8 @@ def sample_utilities(
             mlp.b3,
             mlp.relu,
             np.float32(min(mlp.clip_mps, 3e38)),
-            obs.spheres,
-            obs.boxes,
-            obs.bounds,
-            peers,
-            lim.dt_s,
-            lim.speed_min_mps,
-            lim.speed_max_mps,
-            w.goal_weight,
-            w.collision_weight,
-            w.safety_radius_m,
-            w.separation_m,
         )
+        return mlp_closed_loop_utilities(x0, A_bar, dA, goal, *policy, *world, *dyn, *rew)
     P, _ = _closed_loop_positions(A_bar, dA, problem, prior)
     return _utilities_of_positions(P, problem)
 

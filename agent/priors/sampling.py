@@ -31,17 +31,22 @@ def _uniform_from_bits(raw, half_width, out):
     return out
 
 
-def uniform(rng: np.random.Generator, half_width: float, shape: tuple[int, ...]) -> np.ndarray:
-    """Uniform draws in [-half_width, half_width) of the given shape (float64, C order)."""
+def _draw(kernel, rng: np.random.Generator, param: float, shape: tuple[int, ...]) -> np.ndarray:
+    """Run a two-values-per-word kernel on enough raw words for ``shape`` (odd sizes too)."""
     out = np.empty(shape)
     n = out.size
     raw = rng.bit_generator.random_raw((n + 1) // 2)
     if n % 2:
         tmp = np.empty(n + 1)
-        _uniform_from_bits(raw, half_width, tmp)
+        kernel(raw, param, tmp)
         out.reshape(-1)[:] = tmp[:n]
         return out
-    return _uniform_from_bits(raw, half_width, out)
+    return kernel(raw, param, out)
+
+
+def uniform(rng: np.random.Generator, half_width: float, shape: tuple[int, ...]) -> np.ndarray:
+    """Uniform draws in [-half_width, half_width) of the given shape (float64, C order)."""
+    return _draw(_uniform_from_bits, rng, half_width, shape)
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
@@ -113,12 +118,4 @@ def _normal_from_bits(raw, sigma, out):
 
 def normal(rng: np.random.Generator, sigma: float, shape: tuple[int, ...]) -> np.ndarray:
     """N(0, sigma^2) draws of the given shape (float64, C order)."""
-    out = np.empty(shape)
-    n = out.size
-    raw = rng.bit_generator.random_raw((n + 1) // 2)
-    if n % 2:
-        tmp = np.empty(n + 1)
-        _normal_from_bits(raw, sigma, tmp)
-        out.reshape(-1)[:] = tmp[:n]
-        return out
-    return _normal_from_bits(raw, sigma, out)
+    return _draw(_normal_from_bits, rng, sigma, shape)
