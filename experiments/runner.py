@@ -80,8 +80,12 @@ def with_priors(s: Scenario, priors: dict[int, str]) -> Scenario:
     return dataclasses.replace(s, agents=tuple(agents))
 
 
-def _fmt(r) -> str:
-    return f"{r.score:.2f} [{r.ci_low:.2f}, {r.ci_high:.2f}]"
+def _uniform_vs_informed(base: Scenario, seeds: list[int], baselines, **row: Any) -> dict[str, Any]:
+    """``row`` plus the scores (and 95% intervals) of ``base`` flown with each prior."""
+    for label, spec in (("uniform", UNIFORM), ("informed", INFORMED)):
+        r = score_policy(base.with_overrides(prior=spec), seeds, baselines=baselines)
+        row[label], row[f"{label}_ci"] = r.score, [r.ci_low, r.ci_high]
+    return row
 
 
 def _seeds(cfg: RunConfig) -> list[int]:
@@ -103,28 +107,18 @@ def a1(cfg: RunConfig) -> Result:
     Ds = (5, 10, 20) if cfg.quick else (5, 10, 15, 20, 25, 30)
     scores = {}
     for D in tqdm(Ds, desc="A1", file=sys.stderr):
-        u = score_policy(base.with_overrides(num_samples=D, prior=UNIFORM), seeds, baselines=bl)
-        i = score_policy(base.with_overrides(num_samples=D, prior=INFORMED), seeds, baselines=bl)
-        scores[D] = (u, i)
-        res.rows.append(
-            {
-                "D": D,
-                "uniform": u.score,
-                "uniform_ci": [u.ci_low, u.ci_high],
-                "informed": i.score,
-                "informed_ci": [i.ci_low, i.ci_high],
-            }
-        )
-    u10, i10 = scores[10]
+        scores[D] = _uniform_vs_informed(base.with_overrides(num_samples=D), seeds, bl, D=D)
+        res.rows.append(scores[D])
+    u10, i10 = scores[10]["uniform"], scores[10]["informed"]
     res.claims.append(
         Claim(
             "Informed-BR beats Uniform-BR at D = 10",
             "0.84 vs below 0.84",
-            f"{i10.score:.2f} vs {u10.score:.2f}",
-            i10.score > u10.score,
+            f"{i10:.2f} vs {u10:.2f}",
+            i10 > u10,
         )
     )
-    first_u = next((D for D in Ds if scores[D][0].score >= i10.score), None)
+    first_u = next((D for D in Ds if scores[D]["uniform"] >= i10), None)
     res.claims.append(
         Claim(
             "Uniform-BR needs more samples than Informed-BR's 10 to score as well",
@@ -144,18 +138,8 @@ def a2(cfg: RunConfig) -> Result:
     for env in tqdm(("env1", "env2", "env3"), desc="A2", file=sys.stderr):
         base = load_scenario(env).with_overrides(beta=0.03, num_samples=30)
         bl = baseline_utilities(base, seeds)
-        u = score_policy(base.with_overrides(prior=UNIFORM), seeds, baselines=bl)
-        i = score_policy(base.with_overrides(prior=INFORMED), seeds, baselines=bl)
-        res.rows.append(
-            {
-                "world": env,
-                "uniform": u.score,
-                "informed": i.score,
-                "uniform_ci": [u.ci_low, u.ci_high],
-                "informed_ci": [i.ci_low, i.ci_high],
-            }
-        )
-        held.append(i.score >= u.score)
+        res.rows.append(_uniform_vs_informed(base, seeds, bl, world=env))
+        held.append(res.rows[-1]["informed"] >= res.rows[-1]["uniform"])
     res.claims.append(
         Claim(
             "Informed-BR outperforms Uniform-BR in every world at D = 30",
@@ -271,17 +255,7 @@ def b1(cfg: RunConfig) -> Result:
     bl = baseline_utilities(base, seeds)
     Ds = (25, 400) if cfg.quick else (25, 50, 100, 200, 400)
     for D in tqdm(Ds, desc="B1", file=sys.stderr):
-        u = score_policy(base.with_overrides(num_samples=D, prior=UNIFORM), seeds, baselines=bl)
-        i = score_policy(base.with_overrides(num_samples=D, prior=INFORMED), seeds, baselines=bl)
-        res.rows.append(
-            {
-                "D": D,
-                "uniform": u.score,
-                "informed": i.score,
-                "uniform_ci": [u.ci_low, u.ci_high],
-                "informed_ci": [i.ci_low, i.ci_high],
-            }
-        )
+        res.rows.append(_uniform_vs_informed(base.with_overrides(num_samples=D), seeds, bl, D=D))
     last = res.rows[-1]
     res.claims.append(
         Claim(
@@ -302,18 +276,8 @@ def b2(cfg: RunConfig) -> Result:
     for env in tqdm(("env1", "env2", "env3"), desc="B2", file=sys.stderr):
         base = load_scenario(f"{env}-team").with_overrides(beta=0.1, num_samples=400)
         bl = baseline_utilities(base, seeds)
-        u = score_policy(base.with_overrides(prior=UNIFORM), seeds, baselines=bl)
-        i = score_policy(base.with_overrides(prior=INFORMED), seeds, baselines=bl)
-        res.rows.append(
-            {
-                "world": env,
-                "uniform": u.score,
-                "informed": i.score,
-                "uniform_ci": [u.ci_low, u.ci_high],
-                "informed_ci": [i.ci_low, i.ci_high],
-            }
-        )
-        held.append(i.score > u.score)
+        res.rows.append(_uniform_vs_informed(base, seeds, bl, world=env))
+        held.append(res.rows[-1]["informed"] > res.rows[-1]["uniform"])
     e3 = res.rows[-1]
     res.claims.append(
         Claim(
