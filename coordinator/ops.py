@@ -87,9 +87,12 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
         with lock:
             latest["deploy"] = st
 
-    session.declare_subscriber(keys.ALL_STATUS, on_status)
-    session.declare_subscriber(keys.DEPLOY_STATUS, on_deploy)
-    session.declare_subscriber(keys.WORLD_STATE, on_state)
+    # Undeclared below: `watch` calls this every period on one session.
+    subs = [
+        session.declare_subscriber(keys.ALL_STATUS, on_status),
+        session.declare_subscriber(keys.DEPLOY_STATUS, on_deploy),
+        session.declare_subscriber(keys.WORLD_STATE, on_state),
+    ]
     world = _world_map(session, 0.5)
     alive = _alive_ids(session, 0.5)
     bridge = any(r.ok is not None for r in session.liveliness().get(keys.DEPLOY_ALIVE, timeout=0.3))
@@ -103,6 +106,8 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
             ):
                 break
         time.sleep(0.02)
+    for s in subs:
+        s.undeclare()
     with lock:
         statuses, state = dict(statuses), latest.get("state")
         deploy = latest.get("deploy")

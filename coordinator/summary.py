@@ -5,34 +5,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from agent.planner.episode import EpisodeResult
-from agent.planner.utility import step_rewards
 from sim_world.scenario import Scenario
-from sim_world.world import World, evaluate_trajectory
-
-
-def executed_utilities(scenario: Scenario, positions: np.ndarray) -> np.ndarray:
-    """J of each agent: the sum of its step rewards over the executed steps.
-
-    The same reward as the planner's utility (Eq. 1), evaluated on the executed trajectory with
-    the other agents' executed positions as peers.
-
-    Args:
-        positions: (T+1, N, 3) executed trajectory [m].
-
-    Returns:
-        (N,) utilities.
-    """
-    pos = np.asarray(positions, dtype=np.float64)[1:]  # (T, N, 3): the start is not a step
-    goals = scenario.goals()
-    N = pos.shape[1]
-    J = np.empty(N)
-    for i in range(N):
-        peers = np.ascontiguousarray(np.delete(pos, i, axis=1).transpose(1, 0, 2))
-        J[i] = step_rewards(pos[:, i], goals[i], scenario.obstacles, scenario.weights, peers).sum()
-    return J
+from sim_world.world import World, evaluate_trajectory, executed_utilities
 
 
 def summarize(
@@ -49,7 +24,7 @@ def summarize(
     world = World(scenario.obstacles, scenario.drone_radius_m)
     goals = scenario.goals()
     m = evaluate_trajectory(world, result.positions, goals)
-    J = executed_utilities(scenario, result.positions)
+    J = executed_utilities(result.positions, goals, scenario.obstacles, scenario.weights)
     dt = scenario.limits.dt_s
     agents = []
     for i, a in enumerate(scenario.agents):

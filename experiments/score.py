@@ -27,8 +27,8 @@ from agent.planner.best_response import MeanUpdate
 from agent.planner.dynamics import clip_speed
 from agent.planner.episode import run_episode
 from agent.planner.seeds import agent_rng
-from agent.planner.utility import step_rewards
 from sim_world.scenario import Scenario
+from sim_world.world import executed_utilities
 
 EXPERT_SAMPLES = 2000
 EXPERT_PRIOR = "uniform"
@@ -51,16 +51,10 @@ def run_utility(
 ) -> float:
     """J of an executed (T+1, N, 3) trajectory: mean over ``agents`` (default all) of the summed
     step rewards, each agent with the others' executed positions as peers."""
-    pos = np.asarray(positions, dtype=np.float64)[1:]
-    goals = scenario.goals()
-    idx = range(pos.shape[1]) if agents is None else agents
-    J = []
-    for i in idx:
-        peers = np.ascontiguousarray(np.delete(pos, i, axis=1).transpose(1, 0, 2))
-        J.append(
-            step_rewards(pos[:, i], goals[i], scenario.obstacles, scenario.weights, peers).sum()
-        )
-    return float(np.mean(J))
+    J = executed_utilities(
+        positions, scenario.goals(), scenario.obstacles, scenario.weights, agents
+    )
+    return float(J.mean())
 
 
 def fly(scenario: Scenario, seed: int, *, mean_update: MeanUpdate = "residual") -> np.ndarray:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from agent.planner.geometry import Obstacles, bounds_distance, obstacle_distance
+from agent.planner.utility import UtilityWeights, step_rewards
 
 
 @dataclass(frozen=True)
@@ -72,3 +74,29 @@ def evaluate_trajectory(
         min_clearance_m=clear.min(axis=0),
         final_distance_m=np.linalg.norm(pos[-1] - goals, axis=1),
     )
+
+
+def executed_utilities(
+    positions: np.ndarray,
+    goals: np.ndarray,
+    obstacles: Obstacles,
+    weights: UtilityWeights,
+    agents: Sequence[int] | None = None,
+) -> np.ndarray:
+    """J of each agent: its step rewards (the planner's, Eq. 1) summed over the executed steps,
+    with the other agents' executed positions as peers.
+
+    Args:
+        positions: (T+1, N, 3) executed trajectory, the start row included [m].
+        goals: (N, 3) [m]. agents: which agents to score (default all).
+
+    Returns:
+        (len(agents),) utilities.
+    """
+    pos = np.asarray(positions, dtype=np.float64)[1:]  # (T, N, 3): the start is not a step
+    idx = range(pos.shape[1]) if agents is None else agents
+    J = []
+    for i in idx:
+        peers = np.ascontiguousarray(np.delete(pos, i, axis=1).transpose(1, 0, 2))
+        J.append(step_rewards(pos[:, i], goals[i], obstacles, weights, peers).sum())
+    return np.array(J)

@@ -4,16 +4,15 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
+from tests.clis import console
+
 
 def coordinator_cmd():
-    script = Path(sys.executable).with_name("coordinator")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    return console("coordinator", "coordinator.cli")
 
 
 def run(*args, timeout=300):

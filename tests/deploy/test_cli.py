@@ -1,9 +1,9 @@
 """`deploy check`, run as a subprocess against cflib's real link drivers (no hardware here)."""
 
 import subprocess
-import sys
 import time
-from pathlib import Path
+
+from tests.clis import console
 
 FLEET = """
 [types.cf21]
@@ -26,8 +26,7 @@ enabled = false
 
 
 def deploy(*args):
-    script = Path(sys.executable).with_name("deploy")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "deploy.cli"]
+    cmd = console("deploy", "deploy.cli")
     return subprocess.run(
         [*cmd, *args], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL
     )

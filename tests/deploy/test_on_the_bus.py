@@ -3,10 +3,8 @@ backend), and the bridge flying autospec'd Crazyflies from real agents' plans.""
 
 import json
 import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -15,6 +13,7 @@ from bus_schemas.messages import WorldState, decode
 from bus_schemas.session import BusConfig
 from deploy.cli import fly
 from deploy.fleet import parse_fleet
+from tests.clis import console
 from tests.deploy.test_bridge import factory
 from tests.runtime.conftest import (
     bus,  # noqa: F401 - the fixture
@@ -91,8 +90,7 @@ def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):  # noqa: F
         0
     ].log.add_config.call_args  # cflib logging, as the radio would fill it
     conf.data_received_cb.call(1, {"pm.vbat": 3.93, "radio.rssi": 35, "supervisor.info": 6}, conf)
-    script = Path(sys.executable).with_name("coordinator")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    cmd = console("coordinator", "coordinator.cli")
     time.sleep(0.7)  # one deploy status period
     st = subprocess.run(
         [*cmd, "status", "--json", "--connect", bus.endpoint],

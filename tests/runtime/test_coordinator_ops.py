@@ -2,19 +2,17 @@
 
 import json
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from agent.priors.informed import default_model_path
+from tests.clis import console
 from tests.runtime.conftest import child_env, free_endpoint
 
 
 def coord(bus, *args, timeout=30):
-    script = Path(sys.executable).with_name("coordinator")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    cmd = console("coordinator", "coordinator.cli")
     connect = ["--connect", bus.endpoint] if bus is not None else []
     return subprocess.run(
         [*cmd, *args, *connect],
@@ -216,8 +214,7 @@ def test_status_with_nothing_running_exits_nonzero_fast():
 
 def test_a_recording_reads_back_and_plots(tmp_path):
     rec = tmp_path / "run.mcap"
-    script = Path(sys.executable).with_name("coordinator")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    cmd = console("coordinator", "coordinator.cli")
     out = subprocess.run(
         [*cmd, "launch", "swap-gap", "--json", "--listen", free_endpoint(), "--record", str(rec)],
         capture_output=True,
@@ -248,8 +245,7 @@ def test_a_recording_reads_back_and_plots(tmp_path):
 def test_watch_shows_the_team_live_and_stops_on_ctrl_c(run):
     import signal
 
-    script = Path(sys.executable).with_name("coordinator")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    cmd = console("coordinator", "coordinator.cli")
     p = subprocess.Popen(
         [*cmd, "watch", "--period-s", "0.5", "--connect", run.endpoint],
         stdout=subprocess.PIPE,

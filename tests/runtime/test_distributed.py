@@ -5,21 +5,20 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import msgspec
 import numpy as np
 import pytest
 
 from bus_schemas import keys
-from bus_schemas.messages import Array, encode
+from bus_schemas.messages import encode
+from tests.clis import console
 from tests.runtime.conftest import child_env, free_endpoint
-from tests.runtime.test_garbage_helpers import garbage_payloads
+from tests.runtime.test_garbage_helpers import garbage_payloads, valid_plan
 
 
 def coordinator(*args, timeout=240):
-    script = Path(sys.executable).with_name("coordinator")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    cmd = console("coordinator", "coordinator.cli")
     return subprocess.run(
         [*cmd, *args],
         capture_output=True,
@@ -158,8 +157,7 @@ def test_agent_cli_refuses_bad_input_clearly(bus):
 
 def test_ctrl_c_stops_a_distributed_launch_and_its_processes():
     ep = free_endpoint()
-    script = Path(sys.executable).with_name("coordinator")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "coordinator.cli"]
+    cmd = console("coordinator", "coordinator.cli")
     proc = subprocess.Popen(
         [*cmd, "launch", "env1-team", "--listen", ep],
         stdout=subprocess.PIPE,
@@ -188,19 +186,7 @@ def test_a_plan_with_another_agents_id_on_my_key_is_refused(bus):
     bus.world("swap-gap", "--steps", "400", "--start-timeout-s", "1")  # cf1 never comes
     bus.agent("cf2", "swap-gap")
     bus.wait_status(lambda s: "cf2" in s and s["cf2"].plan_seq > 2)
-    from bus_schemas.messages import Plan
-
-    spoof = Plan(
-        agent_id="cf2",
-        seq=0,
-        tick=0,
-        dt_s=0.2,
-        actions=Array.of(np.zeros((20, 3))),
-        positions=Array.of(np.zeros((20, 3))),
-        beta=0.1,
-        prior_id="uniform",
-        ibr_round=1,
-    )
+    spoof = valid_plan(agent_id="cf2")
     for _ in range(10):
         bus.router.put(keys.plan("cf1"), encode(spoof))
     snap = bus.wait_status(lambda s: s["cf2"].bad_messages.get("wrong-sender", 0) >= 5)

@@ -6,7 +6,8 @@ import numpy as np
 from bus_schemas.messages import Array, Plan, encode
 
 
-def _plan(**kw):
+def valid_plan(**kw):
+    """A well-formed plan (H = 20) with ``kw`` changed."""
     base = dict(
         agent_id="cf1",
         seq=0,
@@ -23,7 +24,7 @@ def _plan(**kw):
 
 
 def garbage_payloads() -> list[bytes]:
-    good = encode(_plan())
+    good = encode(valid_plan())
     d = msgspec.msgpack.decode(good)
     return [
         b"",
@@ -31,8 +32,8 @@ def garbage_payloads() -> list[bytes]:
         good[:-9],  # truncated
         msgspec.msgpack.encode({**d, "seq": "x"}),  # wrong type
         msgspec.msgpack.encode({**d, "v": 7}),  # unknown version
-        encode(_plan(actions=Array.of(np.zeros((5, 3))))),  # wrong shape
-        encode(_plan(positions=Array.of(np.full((20, 3), np.nan)))),  # NaN
+        encode(valid_plan(actions=Array.of(np.zeros((5, 3))))),  # wrong shape
+        encode(valid_plan(positions=Array.of(np.full((20, 3), np.nan)))),  # NaN
         msgspec.msgpack.encode([1, 2, 3]),
         bytes(np.random.default_rng(0).integers(0, 256, 300, dtype=np.uint8)),
     ]

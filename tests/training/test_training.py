@@ -1,8 +1,6 @@
 """Training the informed prior: environment, PPO determinism, export, the shipped model."""
 
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +13,7 @@ from agent.training.env import EnvConfig, GoalReachEnv
 from agent.training.evaluate import evaluate_policy
 from agent.training.export import export_onnx, flight_actor, standard_metadata, torch_actions
 from agent.training.train import TrainConfig, export_trained, train
+from tests.clis import console
 
 
 def test_environment_follows_the_gymnasium_api_and_the_planner_dynamics():
@@ -111,8 +110,7 @@ def test_shipped_policy_reaches_the_goal_in_95_percent_of_random_episodes():
 
 def test_train_cli_writes_a_loadable_model_with_its_metadata(tmp_path):
     out = tmp_path / "cli.onnx"
-    script = Path(sys.executable).with_name("train-prior")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "agent.training.train"]
+    cmd = console("train-prior", "agent.training.train")
     proc = subprocess.run(
         [
             *cmd,
