@@ -1,12 +1,15 @@
 """`agent`: one bounded-rational planning process per drone.
 
-    agent --id cf1 --scenario swap-gap [--beta B] [--prior SPEC] [--goal X Y Z] [--seed N]
-          [bus flags]
+    agent --id cf1 [--scenario swap-gap] [--beta B] [--prior SPEC] [--goal X Y Z] [--seed N]
+          [--samples D] [bus flags]
 
-The agent fetches the world map by query, subscribes to the world state and to its peers'
-plans, holds a liveliness token, and iterates best response against the latest peer plans
-(Algorithm 1 across processes). It publishes its plan after each update and its status
-periodically.
+The agent fetches the world map by query and builds itself from it: its start, goal, beta,
+prior and D, the world's obstacles, the dynamics and the run's seed all come from the map
+(the command-line values override the map's for this agent). It never reads a scenario file:
+``--scenario`` only checks that the world on the bus flies the scenario of that name. It
+subscribes to the world state and to its peers' plans, holds a liveliness token, and iterates
+best response against the latest peer plans (Algorithm 1 across processes). It publishes its
+plan after each update and its status periodically.
 
 - With the world's ``lockstep`` clock it runs the simultaneous order exactly: a warm-start plan
   (round 0), then N_IBR rounds, each answering the peers' plans of the previous round, so that a
@@ -34,14 +37,18 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.commands import CommandHandler
+from agent.mapview import map_limits, map_obstacles, map_weights
 from agent.planner.best_response import AgentProblem, best_response, plan_rollout
-from agent.planner.episode import shift_plan
+from agent.planner.episode import plan_at_age
 from agent.planner.seeds import agent_rng
 from agent.priors.base import Prior
-from agent.priors.spec import PriorSpecError, build_prior
+from agent.priors.spec import PriorSpecError, load_prior, parse_prior_spec
 from bus_schemas import keys
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+from bus_schemas.limits import LimitError, check_beta, check_point, check_samples, check_seed
 from bus_schemas.messages import (
+    AgentEntry,
     AgentStatus,
     Array,
     Plan,
@@ -54,6 +61,8 @@ from bus_schemas.messages import (
 from bus_schemas.process import (
     BadMessages,
     Receiver,
+    WorldMapUnavailableError,
+    fetch_world_map,
     liveliness_change,
     plan_from_sample,
     stop_on_signals,
@@ -65,8 +74,6 @@ from bus_schemas.session import (
     bus_from_args,
     open_session,
 )
-from sim_world.scenario import ScenarioError, load_scenario
-from sim_world.worldmap import map_limits, map_obstacles, map_weights
 
 log = logging.getLogger("agent")
 LAND_SPEED_MPS = 0.5  # descent speed of `land` in simulation
@@ -77,13 +84,24 @@ class AgentStartError(RuntimeError):
     """Raised when the agent cannot start: unknown id, no world map, bad overrides."""
 
 
+# Operator modes and the modes each may be entered from (`AgentNode.set_mode`).
+MODES_FROM: dict[str, tuple[str, ...]] = {
+    "paused": ("planning", "paused"),
+    "planning": ("paused", "planning"),
+    "landing": ("planning", "paused", "landing"),
+    "stopped": ("planning", "paused", "landing", "stopped", "waiting"),
+}
+
+
 @dataclass(frozen=True)
 class NodeConfig:
-    """Options of `agent`.
+    """Options of `agent`; the defaults here are the command line's.
 
     Attributes:
-        id: this agent's id (as in the scenario). scenario: shipped name or TOML path.
-        beta, prior, goal, seed, samples: overrides of the scenario's values.
+        id: this agent's id (as in the world's map).
+        scenario: if given, the name (or a file path whose stem is the name) of the scenario the
+            world must be flying; a world flying another one is refused.
+        beta, prior, goal, seed, samples: overrides of the map's values for this agent.
         bus: how to reach the bus. exit_when_done: exit when the world says the episode ended.
         max_rate_hz: free clock: plan at most this often. status_period_s: status interval.
         map_timeout_s: wait this long for the world map. round_deadline_s: lockstep: wait this
@@ -91,7 +109,7 @@ class NodeConfig:
     """
 
     id: str
-    scenario: str
+    scenario: str | None = None
     beta: float | None = None
     prior: str | None = None
     goal: tuple[float, float, float] | None = None
@@ -179,27 +197,77 @@ def fetch_map(session, timeout_s: float, stop: threading.Event, bad: BadMessages
     )
 
 
+@dataclass(frozen=True)
+class AgentSettings:
+    """What this agent flies with: the map's entry for it with the command line's overrides.
+
+    Attributes:
+        beta: rationality level. prior: the loaded prior. goal: (3,) [m]. num_samples: D.
+        seed: the run seed its generators derive from.
+    """
+
+    beta: float
+    prior: Prior
+    goal: np.ndarray
+    num_samples: int
+    seed: int
+
+
+def settings_from_map(cfg: NodeConfig, world: WorldMap) -> AgentSettings:
+    """This agent's settings: its entry in ``world`` with ``cfg``'s overrides; loads the prior.
+
+    Raises:
+        AgentStartError: the agent is not in the map, the world flies another scenario, or the
+            prior cannot be loaded.
+    """
+    if cfg.scenario is not None and Path(cfg.scenario).stem != world.scenario:
+        raise AgentStartError(
+            f"--scenario {cfg.scenario}: the world on the bus flies {world.scenario!r}"
+        )
+    entries: dict[str, AgentEntry] = {a.id: a for a in world.agents}
+    mine = entries.get(cfg.id)
+    if mine is None:
+        raise AgentStartError(
+            f"agent {cfg.id!r} is not in the world's map ({world.scenario}; agents: "
+            f"{', '.join(entries)})"
+        )
+    spec, flag = (mine.prior, "the map's prior") if cfg.prior is None else (cfg.prior, "--prior")
+    try:
+        prior = load_prior(spec)
+    except PriorSpecError as e:
+        raise AgentStartError(f"{flag}: {e}") from None
+    return AgentSettings(
+        beta=mine.beta if cfg.beta is None else cfg.beta,
+        prior=prior,
+        goal=np.array(mine.goal if cfg.goal is None else cfg.goal, dtype=np.float64),
+        num_samples=mine.num_samples if cfg.samples is None else cfg.samples,
+        seed=world.seed if cfg.seed is None else cfg.seed,
+    )
+
+
 class AgentNode:
-    """The planning loop of one agent around the pure planner core."""
+    """The planning loop of one agent around the pure planner core.
+
+    The operator controls (`set_prior`, `set_beta`, `set_goal`, `set_mode`, called by
+    `agent.commands`) swap a setting under one lock, which the planner takes once per update,
+    so a change always lands between two updates.
+    """
 
     def __init__(
         self,
         cfg: NodeConfig,
         session,
         world: WorldMap,
-        prior: Prior,
-        beta: float,
-        goal: np.ndarray,
-        num_samples: int,
-        seed: int,
+        settings: AgentSettings,
         bad: BadMessages,
+        model_cache: Path,
     ) -> None:
         self.cfg, self.session, self.map = cfg, session, world
         self.id = cfg.id
         self.order = [a.id for a in world.agents]
         self.peers = [a for a in self.order if a != self.id]
-        self.prior, self.beta, self.goal = prior, beta, np.asarray(goal, dtype=np.float64)
-        self.D, self.seed = num_samples, seed
+        self._prior, self.beta, self.goal = settings.prior, settings.beta, settings.goal
+        self.D, self.seed = settings.num_samples, settings.seed
         self.H = world.horizon_steps
         self.obstacles, self.limits, self.weights = (
             map_obstacles(world),
@@ -215,11 +283,57 @@ class AgentNode:
         self.position: np.ndarray | None = None
         self.tick = -1
         self.state_name = "waiting"
-        # Operator controls (agent/commands.py): swapped under this lock, read once per update,
-        # so a change always lands between two updates.
-        self.ctl = threading.Lock()
-        self.mode = "planning"  # or paused, landing, stopped
-        self.model_cache = Path(tempfile.mkdtemp(prefix=f"ibr-{self.id}-models-"))
+        self.ctl = threading.Lock()  # guards the operator controls below
+        self._mode = "planning"  # or paused, landing, stopped
+        self.model_cache = model_cache
+
+    # --- operator controls (agent/commands.py) ------------------------------------------------
+    @property
+    def prior(self) -> Prior:
+        return self._prior
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    def set_prior(self, prior: Prior) -> str:
+        """Fly ``prior`` from the next update on; returns the previous prior's id."""
+        with self.ctl:
+            old, self._prior = self._prior.prior_id, prior
+        return old
+
+    def set_beta(self, beta: float) -> None:
+        """Plan with rationality ``beta`` (checked by the caller) from the next update on."""
+        with self.ctl:
+            self.beta = float(beta)
+
+    def set_goal(self, goal: tuple[float, float, float]) -> None:
+        """Steer to ``goal`` [m] from the next update on.
+
+        Raises:
+            ValueError: the goal (with the drone's radius) is outside the world's bounds.
+        """
+        g = np.array(goal, dtype=np.float64)
+        lo, hi = np.array(self.map.bounds[:3]), np.array(self.map.bounds[3:])
+        r = self.map.drone_radius_m
+        if np.any(g - r < lo) or np.any(g + r > hi):
+            raise ValueError(
+                f"goal {tuple(g.tolist())} is outside the world's bounds "
+                f"{tuple(lo.tolist())}..{tuple(hi.tolist())}"
+            )
+        with self.ctl:
+            self.goal = g
+
+    def set_mode(self, mode: str) -> None:
+        """Enter an operator mode: ``planning``, ``paused``, ``landing`` or ``stopped``.
+
+        Raises:
+            ValueError: the mode is unknown or cannot be entered from the current one.
+        """
+        with self.ctl:
+            if mode not in MODES_FROM or self._mode not in MODES_FROM[mode]:
+                raise ValueError(f"cannot go from {self._mode} to {mode}")
+            self._mode = mode
 
     # --- bus -------------------------------------------------------------------------------
     def declare(self):
@@ -250,8 +364,6 @@ class AgentNode:
             express=True,
         )
         self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
-        from agent.commands import CommandHandler
-
         s.declare_queryable(keys.agent_cmd(self.id), CommandHandler(self).on_query)
         # The token goes last: whoever sees it alive can rely on the subscriptions above.
         self.token = s.liveliness().declare_token(keys.alive(self.id))
@@ -267,7 +379,7 @@ class AgentNode:
             actions=Array.of(actions),
             positions=Array.of(positions),
             beta=self.beta,
-            prior_id=self.prior.prior_id,
+            prior_id=self._prior.prior_id,
             ibr_round=ibr_round,
             ess=self.ess,
             stamp_ns=time.time_ns(),
@@ -285,7 +397,7 @@ class AgentNode:
             else 0.0
         )
         lat = np.array(self.inbox.latency_ms) if self.inbox.latency_ms else None
-        spec = self.prior.prior_id
+        prior, beta, goal = self.controls()
         with self.inbox.cond:
             alive = set(self.inbox.alive)
         msg = AgentStatus(
@@ -293,12 +405,12 @@ class AgentNode:
             seq=self.seq,
             stamp_ns=time.time_ns(),
             state=self.state_name,
-            beta=self.beta,
-            prior_id=spec,
-            prior_kind=spec.split(":")[0],
-            prior_sigma=getattr(self.prior, "sigma_mps", None),
-            model_sha256=getattr(self.prior, "model_sha256", None),
-            goal=tuple(float(g) for g in self.goal),
+            beta=beta,
+            prior_id=prior.prior_id,
+            prior_kind=prior.kind,
+            prior_spread_mps=prior.spread_mps,
+            model_sha256=prior.model_sha256,
+            goal=tuple(float(g) for g in goal),
             position=None if self.position is None else tuple(float(p) for p in self.position),
             tick=self.tick,
             plan_seq=self.seq - 1,
@@ -324,9 +436,7 @@ class AgentNode:
             p = plans.get(peer)
             age = tick - p.tick if p is not None else -1
             if p is not None and peer in alive and 0 <= age < self.H:
-                pos = p.positions.to_numpy("positions", (self.H, 3))
-                out[j, : self.H - age] = pos[age:]
-                out[j, self.H - age :] = pos[-1]
+                out[j] = plan_at_age(p.positions.to_numpy("positions", (self.H, 3)), age)
             else:
                 out[j] = st_pos.get(peer, np.full(3, 1e6))
         return np.ascontiguousarray(out) if self.peers else np.zeros((0, self.H, 3))
@@ -348,8 +458,7 @@ class AgentNode:
             positions[:, 2] = z
             actions = np.diff(np.vstack([x, positions]), axis=0) / self.limits.dt_s
             if x[2] <= floor + 1e-6:
-                with self.ctl:
-                    self.mode = "stopped"  # landed
+                self.set_mode("stopped")  # landed
         else:
             positions, actions = np.tile(x, (self.H, 1)), np.zeros((self.H, 3))
         rounds = range(self.map.ibr_rounds + 1) if self.map.clock == "lockstep" else [0]
@@ -359,7 +468,7 @@ class AgentNode:
     def controls(self) -> tuple[Prior, float, np.ndarray]:
         """The prior, beta and goal to use for the next update (one consistent snapshot)."""
         with self.ctl:
-            return self.prior, self.beta, self.goal
+            return self._prior, self.beta, self.goal
 
     def _update(self, x: np.ndarray, peers: np.ndarray, rng: np.random.Generator) -> None:
         prior, beta, goal = self.controls()
@@ -420,12 +529,12 @@ class AgentNode:
             self.position, self.tick = x, st.tick
             t = st.tick
             if t != plan_tick:  # a new tick: warm start from the shifted plan, fresh draws
-                for _ in range(max(0, t - plan_tick) if plan_tick >= 0 else 0):
-                    self.A = shift_plan(self.A)
+                if plan_tick >= 0 and t > plan_tick:
+                    self.A = plan_at_age(self.A, t - plan_tick)
                 plan_tick = t
                 rng = agent_rng(self.seed, self.id, t)
                 ibr_round = 0
-            mode = self.mode
+            mode = self._mode
             if mode != "planning":
                 self.state_name = mode
                 self._fixed_plan(t, x, mode)
@@ -482,30 +591,32 @@ class AgentNode:
 
 
 def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
-    """Start the agent on the bus and plan until ``stop`` (or the end, with exit_when_done)."""
+    """Start the agent on the bus and plan until ``stop`` (or the end, with exit_when_done).
+
+    Raises:
+        AgentStartError: no world map in time, or this agent cannot fly in it.
+    """
     validate_agent_id(cfg.id)
-    scenario = load_scenario(cfg.scenario)
-    mine = {a.id: a for a in scenario.agents}.get(cfg.id)
-    if mine is None:
-        raise AgentStartError(
-            f"agent {cfg.id!r} is not in scenario {scenario.name!r} "
-            f"(agents: {', '.join(scenario.ids)})"
-        )
-    try:
-        prior = build_prior(cfg.prior if cfg.prior is not None else mine.prior)
-    except PriorSpecError as e:
-        raise AgentStartError(f"--prior: {e}") from None
-    beta = mine.beta if cfg.beta is None else cfg.beta
-    goal = np.array(cfg.goal if cfg.goal is not None else mine.goal, dtype=np.float64)
-    seed = scenario.episode.seed if cfg.seed is None else cfg.seed
-    D = mine.num_samples if cfg.samples is None else cfg.samples
     bad = BadMessages(log)
     node = None
-    with open_session(cfg.bus) as session:
-        world = fetch_map(session, cfg.map_timeout_s, stop, bad)
-        if cfg.id not in [a.id for a in world.agents]:
-            raise AgentStartError(f"agent {cfg.id!r} is not in the world's map ({world.scenario})")
-        node = AgentNode(cfg, session, world, prior, beta, goal, D, seed, bad)
+    # Models sent by set-prior live here for the agent's lifetime and go with it.
+    with (
+        tempfile.TemporaryDirectory(prefix=f"ibr-{cfg.id}-models-") as cache,
+        open_session(cfg.bus) as session,
+    ):
+        try:
+            world = fetch_world_map(
+                session, timeout_s=cfg.map_timeout_s, stop=stop, bad=bad, log=log, who=cfg.id
+            )
+        except WorldMapUnavailableError as e:
+            if stop.is_set():
+                return
+            raise AgentStartError(str(e)) from None
+        settings = settings_from_map(cfg, world)
+        try:
+            node = AgentNode(cfg, session, world, settings, bad, Path(cache))
+        except ValueError as e:  # the map's limits or weights are inconsistent
+            raise AgentStartError(f"the world's map cannot be planned in: {e}") from None
         node.run(stop)
     # The session is closed: the receivers' recv() ends; join them before the interpreter
     # exits, which would otherwise tear them down inside Zenoh and abort the process.
@@ -513,60 +624,84 @@ def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
         r.join(timeout=2.0)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `agent` console script."""
+def _parser() -> argparse.ArgumentParser:
+    d = NodeConfig
     p = argparse.ArgumentParser(
         prog="agent", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--id", required=True, help="this agent's id, as in the scenario")
-    p.add_argument("--scenario", required=True, help="shipped scenario name or TOML path")
-    p.add_argument("--beta", type=float, help="rationality level (overrides the scenario)")
+    p.add_argument("--id", required=True, help="this agent's id, as in the world's map")
+    p.add_argument(
+        "--scenario", help="refuse a world that flies another scenario (a name or a TOML path)"
+    )
+    p.add_argument("--beta", type=float, help="rationality level (overrides the map)")
     p.add_argument("--prior", metavar="SPEC", help="prior spec, e.g. informed:sigma=0.5")
     p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal [m]")
-    p.add_argument("--seed", type=int, help="run seed (overrides the scenario)")
+    p.add_argument("--seed", type=int, help="run seed (overrides the map)")
     p.add_argument("--samples", type=int, metavar="D", help="samples per update")
     p.add_argument(
-        "--max-rate-hz", type=float, default=50.0, help="free clock: plan at most this often"
+        "--max-rate-hz",
+        type=float,
+        default=d.max_rate_hz,
+        help="free clock: plan at most this often",
     )
     p.add_argument("--exit-when-done", action="store_true", help="exit when the episode ends")
     p.add_argument(
-        "--map-timeout-s", type=float, default=60.0, help="wait this long for the world map"
+        "--map-timeout-s",
+        type=float,
+        default=d.map_timeout_s,
+        help="wait this long for the world map",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
-    args = p.parse_args(argv)
+    return p
+
+
+def _checked_spec(text: str) -> str:
+    try:
+        parse_prior_spec(text)  # the grammar and the ranges now; the model loads with the map
+    except PriorSpecError as e:
+        raise AgentStartError(f"--prior: {e}") from None
+    return text
+
+
+def config_from_args(args: argparse.Namespace) -> NodeConfig:
+    """The `NodeConfig` of parsed arguments.
+
+    Raises:
+        LimitError: an override is out of range (the message names the flag).
+        AgentStartError: ``--prior`` does not parse.
+        BusConfigError: the bus flags are invalid.
+    """
+    return NodeConfig(
+        id=args.id,
+        scenario=args.scenario,
+        beta=None if args.beta is None else check_beta(args.beta, "--beta"),
+        prior=None if args.prior is None else _checked_spec(args.prior),
+        goal=None if args.goal is None else check_point(args.goal, "--goal"),
+        seed=None if args.seed is None else check_seed(args.seed, "--seed"),
+        samples=None if args.samples is None else check_samples(args.samples, "--samples"),
+        bus=bus_from_args(args),
+        exit_when_done=args.exit_when_done,
+        map_timeout_s=args.map_timeout_s,
+        max_rate_hz=args.max_rate_hz,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `agent` console script."""
+    args = _parser().parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format=f"%(asctime)s agent {args.id} %(levelname)s %(message)s",
     )
     try:
-        if args.beta is not None and not (args.beta >= 0 and np.isfinite(args.beta)):
-            raise AgentStartError(f"--beta must be a finite number >= 0, got {args.beta}")
-        if args.seed is not None and args.seed < 0:
-            raise AgentStartError(f"--seed must be >= 0, got {args.seed}")
-        if args.samples is not None and not 1 <= args.samples <= 1_000_000:
-            raise AgentStartError(f"--samples must be in 1..1000000, got {args.samples}")
-        if args.goal is not None and not np.isfinite(args.goal).all():
-            raise AgentStartError(f"--goal must be finite, got {args.goal}")
-        cfg = NodeConfig(
-            id=args.id,
-            scenario=args.scenario,
-            beta=args.beta,
-            prior=args.prior,
-            goal=tuple(args.goal) if args.goal else None,
-            seed=args.seed,
-            samples=args.samples,
-            bus=bus_from_args(args),
-            exit_when_done=args.exit_when_done,
-            map_timeout_s=args.map_timeout_s,
-            max_rate_hz=args.max_rate_hz,
-        )
+        cfg = config_from_args(args)
         # Zenoh's callbacks need the GIL to decode peer plans; a short switch interval lets them
         # in between the planner's steps (the kernels themselves release the GIL).
         sys.setswitchinterval(0.0001)
         with stop_on_signals() as stop:
             run_agent(cfg, stop)
-    except (AgentStartError, ScenarioError, BusConfigError, InvalidAgentIdError) as e:
+    except (AgentStartError, LimitError, BusConfigError, InvalidAgentIdError) as e:
         print(f"agent: error: {e}", file=sys.stderr)
         return 2
     return 0

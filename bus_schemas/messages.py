@@ -7,8 +7,8 @@ came on, the field and what arrived::
 
     Plan on 'ibr/agent/cf3/plan': actions has shape (19, 3), expected (20, 3) for horizon 20
 
-Size caps: `MAX_MESSAGE_BYTES` per message, `MAX_HORIZON` steps, `MAX_AGENTS` agents, and the
-obstacle counts of `MAX_OBSTACLES`.
+Size caps (`bus_schemas.limits`): `MAX_MESSAGE_BYTES` per message, `MAX_HORIZON` steps,
+`MAX_AGENTS` agents, `MAX_OBSTACLES` spheres and boxes, `MAX_MODEL_BYTES` per model.
 """
 
 from __future__ import annotations
@@ -20,14 +20,16 @@ import msgspec
 import numpy as np
 
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+from bus_schemas.limits import (
+    MAX_AGENTS,
+    MAX_HORIZON,
+    MAX_MESSAGE_BYTES,
+    MAX_MODEL_BYTES,
+    MAX_OBSTACLES,
+    MAX_TEXT,
+)
 
-SCHEMA_VERSION = 1
-MAX_MESSAGE_BYTES = 4 * 1024 * 1024
-MAX_HORIZON = 1000
-MAX_AGENTS = 64
-MAX_OBSTACLES = 4096
-MAX_MODEL_BYTES = 16 * 1024 * 1024
-MAX_TEXT = 1024
+SCHEMA_VERSION = 2
 
 _DTYPES = {"<f8": np.float64, "<f4": np.float32}
 
@@ -97,7 +99,12 @@ class AgentEntry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class WorldMap(_Msg, kw_only=True):
-    """The static world and the run's parameters, served by the world process (queryable)."""
+    """The static world and the run's parameters, served by the world process (queryable).
+
+    It is everything an agent needs to plan: the obstacles, the dynamics' limits, the reward
+    weights, the episode's rounds and seed, and each drone's start, goal, beta, prior and D.
+    An agent builds itself from it alone; it never reads the scenario file.
+    """
 
     scenario: Text
     bounds: tuple[float, float, float, float, float, float]
@@ -122,6 +129,7 @@ class WorldMap(_Msg, kw_only=True):
     updates_per_round: int
     goal_tolerance_m: float
     clock: Literal["free", "lockstep"]
+    seed: Annotated[int, msgspec.Meta(ge=0)] = 0
     agents: Annotated[list[AgentEntry], msgspec.Meta(max_length=MAX_AGENTS)]
 
 
@@ -184,7 +192,7 @@ class AgentStatus(_Msg, kw_only=True):
     beta: float
     prior_id: Text
     prior_kind: Text
-    prior_sigma: float | None = None
+    prior_spread_mps: float | None = None
     model_sha256: Text | None = None
     goal: Vec3
     position: Vec3 | None = None

@@ -6,9 +6,14 @@ from __future__ import annotations
 import logging
 import signal
 import threading
+import time
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from bus_schemas.messages import WorldMap
 
 
 @contextmanager
@@ -148,3 +153,64 @@ def answer_command(query, key: str, responder: str, bad: BadMessages, handle):
             ack = handle(cmd)
         query.reply(key, encode(ack), encoding="application/msgpack")
     return ack
+
+
+class WorldMapUnavailableError(RuntimeError):
+    """Raised when no world answers the map query with a valid map in time."""
+
+
+def fetch_world_map(
+    session,
+    *,
+    timeout_s: float,
+    stop: threading.Event | None = None,
+    bad: BadMessages | None = None,
+    log: logging.Logger | None = None,
+    who: str = "",
+) -> WorldMap:
+    """Query ``ibr/world/map`` until a world answers with a valid `WorldMap`.
+
+    Every process that needs the map uses this one function. A reply that does not decode is
+    counted in ``bad`` (sender ``world``) and the query is repeated. While waiting, ``log`` says
+    once every 5 s what ``who`` waits for, so a process started before the world is not silent.
+
+    Raises:
+        WorldMapUnavailableError: no valid map within ``timeout_s`` (or ``stop`` was set).
+    """
+    from bus_schemas import keys
+    from bus_schemas.messages import SchemaError, WorldMap, decode
+
+    t0 = time.monotonic()
+    next_note = t0 + 5.0
+    last_error = ""
+    while stop is None or not stop.is_set():
+        remaining = timeout_s - (time.monotonic() - t0)
+        for reply in session.get(keys.WORLD_MAP, timeout=max(0.05, min(2.0, remaining))):
+            if reply.ok is None:
+                continue
+            try:
+                return decode(reply.ok.payload.to_bytes(), WorldMap, key=keys.WORLD_MAP)
+            except SchemaError as e:
+                last_error = f" (the last map was refused: {e})"
+                if bad is not None:
+                    bad.add(e.kind, "world", str(e))
+        now = time.monotonic()
+        if now - t0 >= timeout_s:
+            break
+        if log is not None and now >= next_note:
+            log.warning(
+                "%swaiting for the world map on %s (%.0f of %.0f s): is sim-world running?",
+                f"{who}: " if who else "",
+                keys.WORLD_MAP,
+                now - t0,
+                timeout_s,
+            )
+            next_note = now + 5.0
+        if stop is not None:
+            stop.wait(0.1)
+        else:
+            time.sleep(0.1)
+    raise WorldMapUnavailableError(
+        f"no world map on {keys.WORLD_MAP} within {timeout_s:g} s: is sim-world running?"
+        + last_error
+    )

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bus_schemas.session import DEFAULT_ENDPOINT
-from sim_world.scenario import ScenarioError, load_scenario, shipped_scenarios
+from scenario.files import ScenarioError, load_scenario, shipped_scenarios
 
 EXIT_OK = 0
 EXIT_USAGE = 2

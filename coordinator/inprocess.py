@@ -10,7 +10,7 @@ from tqdm import tqdm
 
 from agent.planner.episode import EpisodeResult, run_episode
 from coordinator.summary import summarize
-from sim_world.scenario import Scenario
+from scenario.files import Scenario
 
 
 class RunInterruptedError(Exception):
@@ -29,7 +29,7 @@ def run_in_process(
     Raises:
         RunInterruptedError: ``stop`` was set; the run ended after the step in progress.
     """
-    agents = [a.params() for a in scenario.agents]
+    agents = [a.load_params() for a in scenario.agents]
 
     def on_step(t: int, _x: object) -> None:
         bar.update(1)

@@ -25,9 +25,16 @@ from tqdm import tqdm
 from agent.planner.episode import EpisodeResult
 from bus_schemas import keys
 from bus_schemas.messages import SchemaError, WorldState, decode
-from bus_schemas.session import DEFAULT_ENDPOINT, BusConfigError, open_session, router_config
+from bus_schemas.session import (
+    DEFAULT_ENDPOINT,
+    BusConfig,
+    BusConfigError,
+    bus_to_args,
+    open_session,
+    router_config,
+)
 from coordinator.summary import summarize
-from sim_world.scenario import Scenario
+from scenario.files import Scenario
 
 
 class LaunchError(RuntimeError):
@@ -36,8 +43,8 @@ class LaunchError(RuntimeError):
 
 @dataclasses.dataclass(frozen=True)
 class DistributedRun:
-    """What to launch: the scenario argument as given (the children load it too), the scenario
-    with overrides applied, and the overrides to hand on."""
+    """What to launch: the scenario argument as given (the world loads it), the scenario with
+    overrides applied (for the summary), and the overrides the world serves in its map."""
 
     scenario_arg: str
     scenario: Scenario
@@ -49,8 +56,11 @@ class DistributedRun:
     beta: float | None = None
     steps: int | None = None
     progress: bool = False
-    extra_agent_args: tuple[str, ...] = ()
     record: Path | None = None
+
+    @property
+    def clock(self) -> str:
+        return "lockstep" if self.lockstep else "free"
 
 
 def _child_env() -> dict[str, str]:
@@ -86,6 +96,120 @@ def record_to_result(record: dict[str, Any], n_agents: int, horizon: int) -> Epi
     )
 
 
+def child_commands(run: DistributedRun, record_path: Path) -> dict[str, list[str]]:
+    """The command line of every process of the run: the world first, then one per agent.
+
+    The overrides go to the world, which serves them in its map; each agent builds itself from
+    that map.
+    """
+    bus = bus_to_args(BusConfig(mode="client", connect=(run.endpoint,)))
+    world = [
+        sys.executable,
+        "-m",
+        "sim_world.process",
+        "--scenario",
+        run.scenario_arg,
+        "--clock",
+        run.clock,
+        "--record",
+        str(record_path),
+    ]
+    for flag, value in (
+        ("--steps", run.steps),
+        ("--seed", run.seed),
+        ("--samples", run.samples),
+        ("--prior", run.prior),
+        ("--beta", run.beta),
+    ):
+        if value is not None:
+            world += [flag, str(value)]
+    cmds = {"world": world + bus}
+    for a in run.scenario.ids:
+        cmds[a] = [
+            sys.executable,
+            "-m",
+            "agent.node",
+            "--id",
+            a,
+            "--scenario",
+            run.scenario.name,
+            "--exit-when-done",
+            *bus,
+        ]
+    return cmds
+
+
+class _Team:
+    """The child processes of a run, each logging to its own file in ``logdir``."""
+
+    def __init__(self, cmds: dict[str, list[str]], logdir: Path) -> None:
+        self.logdir = logdir
+        self.logs = {}
+        self.procs: dict[str, subprocess.Popen] = {}
+        try:
+            for name, cmd in cmds.items():
+                self.logs[name] = open(logdir / f"{name}.log", "w")
+                self.procs[name] = subprocess.Popen(
+                    cmd,
+                    stdout=subprocess.DEVNULL,
+                    stderr=self.logs[name],
+                    stdin=subprocess.DEVNULL,
+                    env=_child_env(),
+                )
+        except BaseException:
+            self.close()
+            raise
+
+    def log_tail(self, name: str, n: int) -> str:
+        return (self.logdir / f"{name}.log").read_text()[-n:]
+
+    def wait_agents(self, timeout_s: float) -> None:
+        """Give the agents ``timeout_s`` to exit by themselves after the world ended."""
+        t_end = time.monotonic() + timeout_s
+        for name, p in self.procs.items():
+            if name == "world":
+                continue
+            try:
+                p.wait(timeout=max(0.05, t_end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+    def close(self) -> None:
+        _terminate(list(self.procs.values()))
+        for f in self.logs.values():
+            f.close()
+
+
+def _follow(router, world: subprocess.Popen, run: DistributedRun, stop: threading.Event) -> None:
+    """Show the world's ticks as a progress bar until the world exits or ``stop`` is set."""
+    ticks = {"tick": 0}
+
+    def on_state(sample) -> None:
+        try:
+            ticks["tick"] = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE).tick
+        except SchemaError:
+            pass
+
+    sub = router.declare_subscriber(keys.WORLD_STATE, on_state)
+    s = run.scenario
+    bar = tqdm(
+        total=s.episode.steps,
+        desc=f"{s.name} ({run.clock})",
+        unit="tick",
+        disable=not run.progress,
+        leave=False,
+        file=sys.stderr,
+    )
+    shown = 0
+    while world.poll() is None and not stop.is_set():
+        if ticks["tick"] > shown:
+            bar.update(ticks["tick"] - shown)
+            shown = ticks["tick"]
+        stop.wait(0.05)
+    bar.close()
+    sub.undeclare()
+
+
 def run_distributed(
     run: DistributedRun, stop: threading.Event
 ) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -93,9 +217,9 @@ def run_distributed(
 
     Raises:
         LaunchError: the bus cannot be opened, or the world fails.
+        KeyboardInterrupt: ``stop`` was set; every child has been stopped.
     """
     s = run.scenario
-    clock = "lockstep" if run.lockstep else "free"
     with tempfile.TemporaryDirectory(prefix="ibr-run-") as tmp:
         tmpdir = Path(tmp)
         record_path = tmpdir / "run.json"
@@ -106,121 +230,35 @@ def run_distributed(
                 f"{e}\n(is another run using {run.endpoint}? pass --listen tcp/127.0.0.1:PORT)"
             ) from None
         with router:
-            ticks = {"tick": 0}
-
-            def on_state(sample) -> None:
-                try:
-                    ticks["tick"] = decode(
-                        sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE
-                    ).tick
-                except SchemaError:
-                    pass
-
-            router.declare_subscriber(keys.WORLD_STATE, on_state)
             recorder = None
             if run.record is not None:
                 from coordinator.record import Recorder
 
                 recorder = Recorder(router, run.record)
-            bus = ["--mode", "client", "--connect", run.endpoint]
-            world_cmd = [
-                sys.executable,
-                "-m",
-                "sim_world.process",
-                "--scenario",
-                run.scenario_arg,
-                "--clock",
-                clock,
-                "--record",
-                str(record_path),
-                *bus,
-            ]
-            if run.steps is not None:
-                world_cmd += ["--steps", str(run.steps)]
-            overrides: list[str] = []
-            for flag, value in (
-                ("--seed", run.seed),
-                ("--samples", run.samples),
-                ("--prior", run.prior),
-                ("--beta", run.beta),
-            ):
-                if value is not None:
-                    overrides += [flag, str(value)]
-            logs = {}
-            procs: list[subprocess.Popen] = []
             t0 = time.monotonic()
+            team = _Team(child_commands(run, record_path), tmpdir)
             try:
-                for name, cmd in [("world", world_cmd)] + [
-                    (
-                        a,
-                        [
-                            sys.executable,
-                            "-m",
-                            "agent.node",
-                            "--id",
-                            a,
-                            "--scenario",
-                            run.scenario_arg,
-                            "--exit-when-done",
-                            *overrides,
-                            *run.extra_agent_args,
-                            *bus,
-                        ],
-                    )
-                    for a in s.ids
-                ]:
-                    logs[name] = open(tmpdir / f"{name}.log", "w")
-                    procs.append(
-                        subprocess.Popen(
-                            cmd,
-                            stdout=subprocess.DEVNULL,
-                            stderr=logs[name],
-                            stdin=subprocess.DEVNULL,
-                            env=_child_env(),
-                        )
-                    )
-                world = procs[0]
-                bar = tqdm(
-                    total=s.episode.steps,
-                    desc=f"{s.name} ({clock})",
-                    unit="tick",
-                    disable=not run.progress,
-                    leave=False,
-                    file=sys.stderr,
-                )
-                shown = 0
-                while world.poll() is None and not stop.is_set():
-                    if ticks["tick"] > shown:
-                        bar.update(ticks["tick"] - shown)
-                        shown = ticks["tick"]
-                    stop.wait(0.05)
-                bar.close()
+                world = team.procs["world"]
+                _follow(router, world, run, stop)
                 if stop.is_set():
-                    _terminate(procs)
                     raise KeyboardInterrupt
-                t_end = time.monotonic() + 5.0
-                for p in procs[1:]:
-                    try:
-                        p.wait(timeout=max(0.05, t_end - time.monotonic()))
-                    except subprocess.TimeoutExpired:
-                        pass
+                team.wait_agents(5.0)
             finally:
-                _terminate(procs)
-                for f in logs.values():
-                    f.close()
+                team.close()
                 if recorder is not None:
                     recorder.close()
             wall = time.monotonic() - t0
             if world.returncode != 0 or not record_path.exists():
-                tail = (tmpdir / "world.log").read_text()[-2000:]
+                tail = team.log_tail("world", 2000)
                 raise LaunchError(f"sim-world exited with code {world.returncode}:\n{tail}")
             record = json.loads(record_path.read_text())
-            agent_errors = {}
-            for a, p in zip(s.ids, procs[1:], strict=True):
-                if p.returncode not in (0, -15, 130):
-                    agent_errors[a] = (tmpdir / f"{a}.log").read_text()[-1000:]
+            agent_errors = {
+                a: team.log_tail(a, 1000)
+                for a in s.ids
+                if team.procs[a].returncode not in (0, -15, 130)
+            }
     result = record_to_result(record, len(s.ids), s.episode.horizon_steps)
-    summary = summarize(s, result, mode=f"distributed-{clock}", wall_time_s=wall)
+    summary = summarize(s, result, mode=f"distributed-{run.clock}", wall_time_s=wall)
     summary["end_reason"] = record["reason"]
     summary["lost_agents"] = record["lost_at_step"]
     summary["world_bad_messages"] = record["bad_messages"]

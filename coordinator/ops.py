@@ -22,6 +22,7 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
+from bus_schemas.process import WorldMapUnavailableError, fetch_world_map
 
 
 class OpError(RuntimeError):
@@ -44,13 +45,10 @@ def _alive_ids(session, timeout_s: float) -> set[str]:
 
 
 def _world_map(session, timeout_s: float) -> WorldMap | None:
-    for reply in session.get(keys.WORLD_MAP, timeout=timeout_s):
-        if reply.ok is not None:
-            try:
-                return decode(reply.ok.payload.to_bytes(), WorldMap, key=keys.WORLD_MAP)
-            except SchemaError:
-                continue
-    return None
+    try:
+        return fetch_world_map(session, timeout_s=timeout_s)
+    except WorldMapUnavailableError:
+        return None
 
 
 def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
@@ -130,7 +128,7 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
                     "beta": st.beta,
                     "prior": st.prior_id,
                     "prior_kind": st.prior_kind,
-                    "prior_sigma": st.prior_sigma,
+                    "prior_spread_mps": st.prior_spread_mps,
                     "model_sha256": st.model_sha256,
                     "goal": list(goal),
                     "position": None if pos is None else list(pos),
@@ -184,7 +182,7 @@ def format_status(snap: dict[str, Any]) -> str:
         lines.append(f"world: {w['scenario']}, tick {tick}, clock {w['clock']}, mode {mode}{done}")
     lines.append("")
     head = (
-        f"{'agent':<8} {'state':<9} {'beta':>6} {'prior':<10} {'sigma':>5} {'model':<8} "
+        f"{'agent':<8} {'state':<9} {'beta':>6} {'prior':<10} {'spread':>6} {'model':<8} "
         f"{'to goal':>8} {'plan age':>8} {'rate':>7} {'ess':>7} {'bad':>5}"
     )
     lines.append(head)
@@ -199,7 +197,7 @@ def format_status(snap: dict[str, Any]) -> str:
         model = (r["model_sha256"] or "-")[:8]
         lines.append(
             f"{r['id']:<8} {r['state']:<9} {r['beta']:>6g} {r['prior_kind']:<10} "
-            f"{f(r['prior_sigma'], 'g'):>5} "
+            f"{f(r['prior_spread_mps'], 'g'):>6} "
             f"{model:<8} {f(r['distance_to_goal_m'], '.2f'):>7}m {f(r['plan_age_s'], '.1f'):>7}s "
             f"{r['plan_rate_hz']:>5.1f}Hz {r['ess']:>7.1f} {r['bad_messages']:>5}"
         )
@@ -227,10 +225,12 @@ def set_prior_command(target: str, spec_text: str) -> Command:
     from agent.priors.spec import PriorSpecError, parse_prior_spec
 
     try:
-        spec = parse_prior_spec(spec_text)  # checks it here, and any model file, before sending
+        spec = parse_prior_spec(spec_text)
+        if spec.model is not None:
+            spec.load()  # a model file is checked here, before it travels
     except PriorSpecError as e:
         raise OpInputError(str(e)) from None
-    model = dict(spec.params).get("model")
+    model = spec.model
     data = None
     if model is not None:
         try:

@@ -142,9 +142,9 @@ def _record(session, args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    from agent.mapview import map_obstacles
     from coordinator.plot import plot_world
     from coordinator.record import RecordingError, read_trajectories
-    from sim_world.worldmap import map_obstacles
 
     try:
         world, ids, pos = read_trajectories(args.file)

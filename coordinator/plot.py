@@ -14,7 +14,7 @@ from matplotlib.patches import Circle, Rectangle
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from agent.planner.geometry import Obstacles
-from sim_world.scenario import Scenario
+from scenario.files import Scenario
 
 
 def _box_faces(lo: np.ndarray, hi: np.ndarray) -> list[list[tuple[float, float, float]]]:

@@ -6,8 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 from agent.planner.episode import EpisodeResult
-from sim_world.scenario import Scenario
-from sim_world.world import World, evaluate_trajectory, executed_utilities
+from scenario.files import Scenario
+from scenario.groundtruth import World, evaluate_trajectory, executed_utilities
 
 
 def summarize(

@@ -16,7 +16,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -189,7 +189,6 @@ class _Drone:
     action: str = "-"
     reason: str = ""
     hover_at: np.ndarray | None = None
-    reasons: list[str] = field(default_factory=list)
 
 
 class Bridge:

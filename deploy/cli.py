@@ -25,7 +25,9 @@ import numpy as np
 from bus_schemas import keys
 from bus_schemas.process import (
     BadMessages,
+    WorldMapUnavailableError,
     answer_command,
+    fetch_world_map,
     liveliness_change,
     plan_from_sample,
     stop_on_signals,
@@ -80,17 +82,12 @@ def fly(
     links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
     bad = BadMessages(log)
     with open_session(bus) as session:
-        bridge: Bridge | None = None
-        world = None
-        for reply in session.get(keys.WORLD_MAP, timeout=5.0):
-            if reply.ok is not None:
-                from bus_schemas.messages import WorldMap, decode
-
-                world = decode(reply.ok.payload.to_bytes(), WorldMap, key=keys.WORLD_MAP)
-        if world is None:
+        try:
+            world = fetch_world_map(session, timeout_s=5.0, bad=bad, log=log, who="deploy")
+        except WorldMapUnavailableError as e:
             for link in links.values():
                 link.close()
-            print("deploy: error: no world map on the bus: start sim-world first", file=sys.stderr)
+            print(f"deploy: error: {e}", file=sys.stderr)
             return 1
         bridge = Bridge(fleet, links, world.bounds)
 

@@ -18,8 +18,8 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments.score import baseline_utilities, fly, score_policy
-from sim_world.scenario import load_scenario
-from sim_world.world import World, evaluate_trajectory
+from scenario.files import load_scenario
+from scenario.groundtruth import World, evaluate_trajectory
 
 
 def main(argv: Sequence[str] | None = None) -> int:

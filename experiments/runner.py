@@ -35,8 +35,8 @@ from agent.planner.best_response import AgentProblem, best_response, plan_rollou
 from agent.planner.seeds import agent_rng
 from agent.priors.spec import parse_prior_spec
 from experiments.score import EXPERT_SAMPLES, baseline_utilities, fly, run_utility, score_policy
-from sim_world.scenario import Scenario, load_scenario
-from sim_world.world import World, evaluate_trajectory
+from scenario.files import Scenario, load_scenario
+from scenario.groundtruth import World, evaluate_trajectory
 
 INFORMED = "informed:sigma=0.5"
 UNIFORM = "uniform"
@@ -192,7 +192,7 @@ def snapshots(cfg: RunConfig) -> Result:
     fig, axes = plt.subplots(2, 5, figsize=(16, 6.5), sharex=True, sharey=True)
     utilities = {}
     for row, spec in enumerate((INFORMED, UNIFORM)):
-        prior = parse_prior_spec(spec).build()
+        prior = parse_prior_spec(spec).load()
         problem = AgentProblem(
             x0=a.start, goal=a.goal, obstacles=s.obstacles, limits=s.limits, weights=s.weights
         )

@@ -27,8 +27,8 @@ from agent.planner.best_response import MeanUpdate
 from agent.planner.dynamics import clip_speed
 from agent.planner.episode import run_episode
 from agent.planner.seeds import agent_rng
-from sim_world.scenario import Scenario
-from sim_world.world import executed_utilities
+from scenario.files import Scenario
+from scenario.groundtruth import executed_utilities
 
 EXPERT_SAMPLES = 2000
 EXPERT_PRIOR = "uniform"
@@ -64,7 +64,7 @@ def fly(scenario: Scenario, seed: int, *, mean_update: MeanUpdate = "residual") 
     ablation that measures the choice changes it.
     """
     s = full_length(scenario.with_overrides(seed=seed))
-    agents = [dataclasses.replace(a.params(), mean_update=mean_update) for a in s.agents]
+    agents = [dataclasses.replace(a.load_params(), mean_update=mean_update) for a in s.agents]
     res = run_episode(
         s.ids, s.starts(), s.goals(), agents, s.obstacles, s.limits, s.weights, s.episode
     )

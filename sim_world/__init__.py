@@ -1,23 +1,5 @@
-"""Scenario files and the world model: obstacles, bounds, ground-truth collision detection."""
-
-from sim_world.scenario import (
-    AgentConfig,
-    Scenario,
-    ScenarioError,
-    load_scenario,
-    parse_scenario,
-    shipped_scenarios,
-)
-from sim_world.world import TrajectoryMetrics, World, evaluate_trajectory
-
-__all__ = [
-    "AgentConfig",
-    "Scenario",
-    "ScenarioError",
-    "TrajectoryMetrics",
-    "World",
-    "evaluate_trajectory",
-    "load_scenario",
-    "parse_scenario",
-    "shipped_scenarios",
-]
+"""The world process (`sim-world`): it serves the map, keeps the clock and publishes the world
+state. In ``sim`` mode it simulates the drones (single integrators applying their agents'
+plans); in ``mocap`` mode it relays where the drones really are, from motion capture
+(`sim_world.mocap`), and simulates nothing. Scenario files and ground truth live in `scenario`.
+"""

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.planner.dynamics import clip_speed
+from agent.planner.episode import plan_at_age
 from bus_schemas import keys
 from bus_schemas.messages import (
     Command,
@@ -54,9 +55,10 @@ from bus_schemas.session import (
     bus_from_args,
     open_session,
 )
-from sim_world.scenario import Scenario, ScenarioError, load_scenario
-from sim_world.world import World
-from sim_world.worldmap import world_map
+from scenario.files import Scenario, ScenarioError, load_scenario
+from scenario.groundtruth import World
+from scenario.worldmap import world_map
+from sim_world.mocap import MocapError, PoseSource, open_pose_source
 
 log = logging.getLogger("sim-world")
 
@@ -70,7 +72,8 @@ class WorldConfig:
         record: where to write the run record (JSON), or None.
         deadline_s: lockstep: longest wait for the agents' plans of one tick.
         start_timeout_s: longest wait for every agent to come alive before tick 0.
-        steps: override of T. bus: how to reach the bus.
+        bus: how to reach the bus. mode: ``sim`` or ``mocap``. mocap_type, mocap_host: the
+            motion-capture source. tracking_lost_s: a pose older than this is not tracked.
     """
 
     scenario: str
@@ -78,7 +81,6 @@ class WorldConfig:
     record: Path | None = None
     deadline_s: float = 10.0
     start_timeout_s: float = 60.0
-    steps: int | None = None
     bus: BusConfig = field(default_factory=BusConfig)
     mode: str = "sim"
     mocap_type: str = "mock"
@@ -134,10 +136,15 @@ class _Alive:
             return set(self.ids)
 
 
-def _step_drones(
+def step_drones(
     x: np.ndarray, plans: dict[str, Plan], ids: list[str], tick: int, scenario: Scenario
 ) -> tuple[np.ndarray, np.ndarray, list[float]]:
-    """Apply each drone's latest plan, shifted by its age; hold without a fresh one."""
+    """Apply each drone's latest plan, shifted by its age; hold without a fresh one.
+
+    Returns:
+        ``(x, v, ess)``: (N, 3) new positions [m], (N, 3) the commands applied [m/s], and each
+        plan's effective sample size.
+    """
     H = scenario.episode.horizon_steps
     a = np.zeros_like(x)
     ess = []
@@ -145,79 +152,41 @@ def _step_drones(
         p = plans.get(agent)
         age = tick - p.tick if p is not None else -1
         if p is not None and 0 <= age < H:
-            a[i] = p.actions.to_numpy("actions", (H, 3))[age]
+            a[i] = plan_at_age(p.actions.to_numpy("actions", (H, 3)), age)[0]
         ess.append(float(p.ess) if p is not None else 0.0)
     a = clip_speed(a, scenario.limits)  # plans are decoded untrusted input: keep them feasible
     return x + scenario.limits.dt_s * a, a, ess
 
 
-class MocapRelay:
-    """Reads rigid bodies through the `motioncapture` library (Vicon, OptiTrack, Qualisys,
-    VRPN, ..., and its ``mock`` backend) on its own thread; bodies are named like the drones."""
+class WorldRun:
+    """One episode on the bus: serve the map, wait for the agents, step the clock, publish the
+    state every tick, and return the run record."""
 
-    def __init__(self, kind: str, host: str) -> None:
-        import motioncapture
+    def __init__(self, cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> None:
+        self.cfg, self.scenario, self.stop = cfg, scenario, stop
+        self.ids = scenario.ids
+        self.world = World(scenario.obstacles, scenario.drone_radius_m)
+        self.goals = scenario.goals()
+        self.bad = BadMessages(log)
+        self.plans = _Plans(self.ids, scenario.episode.horizon_steps, self.bad)
+        self.alive = _Alive()
+        self.estop = threading.Event()
+        self.map_bytes = encode(world_map(scenario, cfg.clock))
+        n = len(self.ids)
+        self.x = scenario.starts().astype(np.float64)
+        self.v = np.zeros_like(self.x)
+        self.tracked = np.ones(n, dtype=bool)
+        self.collided = np.zeros(n, dtype=bool)
+        self.reached = np.full(n, -1)
+        self.lost_at: dict[str, int] = {}
+        self.tick = 0
 
-        try:
-            args = {"rigid_bodies": host} if kind == "mock" else {"hostname": host}
-            self._mc = motioncapture.connect(kind, args)
-        except Exception as e:  # the library raises RuntimeError and others
-            raise ScenarioError(f"--mocap-type {kind}: cannot connect to {host!r} ({e})") from None
-        self.poses: dict[str, tuple[np.ndarray, float]] = {}
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mocap", daemon=True)
-        self._thread.start()
-
-    def close(self) -> None:
-        """Stop reading and release the library's connection (before the process exits: its
-        C++ side aborts if torn down under a waiting thread)."""
-        self._stop.set()
-        self._thread.join(timeout=5)
-        del self._mc
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self._mc.waitForNextFrame()
-            now = time.monotonic()
-            bodies = {
-                name: np.array(b.position, dtype=np.float64)
-                for name, b in self._mc.rigidBodies.items()
-            }
-            with self._lock:
-                for name, p in bodies.items():
-                    if np.isfinite(p).all():
-                        self.poses[name] = (p, now)
-
-    def snapshot(self) -> dict[str, tuple[np.ndarray, float]]:
-        with self._lock:
-            return dict(self.poses)
-
-
-def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> dict:
-    """Run the episode on the bus; return the run record."""
-    import zenoh
-
-    ids = scenario.ids
-    H, T = scenario.episode.horizon_steps, scenario.episode.steps
-    n_ibr = scenario.episode.n_ibr
-    world = World(scenario.obstacles, scenario.drone_radius_m)
-    goals = scenario.goals()
-    bad = BadMessages(log)
-    plans = _Plans(ids, H, bad)
-    alive = _Alive()
-    map_bytes = encode(world_map(scenario, cfg.clock))
-    lock_block = (
-        zenoh.CongestionControl.BLOCK if cfg.clock == "lockstep" else zenoh.CongestionControl.DROP
-    )
-
-    def serve_map(query) -> None:
+    # --- the bus -------------------------------------------------------------------------------
+    def _serve_map(self, query) -> None:
         with query:
-            query.reply(keys.WORLD_MAP, map_bytes, encoding="application/msgpack")
+            query.reply(keys.WORLD_MAP, self.map_bytes, encoding="application/msgpack")
 
-    estop = threading.Event()
-
-    def world_command(cmd: Command) -> CommandAck:
+    def _command(self, cmd: Command) -> CommandAck:
         if cmd.kind != "estop":
             return CommandAck(
                 cmd_id=cmd.cmd_id,
@@ -225,206 +194,246 @@ def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> di
                 ok=False,
                 message=f"the world takes estop only, not {cmd.kind}",
             )
-        estop.set()
+        self.estop.set()
         log.warning("emergency stop: every drone holds and the episode ends")
         return CommandAck(cmd_id=cmd.cmd_id, agent_id="world", ok=True, message="stopped")
 
-    def on_command(query) -> None:
-        answer_command(query, keys.WORLD_CMD, "world", bad, world_command)
+    def _on_command(self, query) -> None:
+        answer_command(query, keys.WORLD_CMD, "world", self.bad, self._command)
 
-    record: dict = {
-        "scenario": scenario.name,
-        "clock": cfg.clock,
-        "ids": ids,
-        "dt_s": scenario.limits.dt_s,
-    }
-    with open_session(cfg.bus) as session:
-        session.declare_queryable(keys.WORLD_MAP, serve_map)
-        session.declare_queryable(keys.WORLD_CMD, on_command)
+    def _declare(self, session) -> None:
+        import zenoh
+
+        session.declare_queryable(keys.WORLD_MAP, self._serve_map)
+        session.declare_queryable(keys.WORLD_CMD, self._on_command)
         ring = session.declare_subscriber(keys.ALL_PLANS, zenoh.handlers.RingChannel(4096))
-        receiver = Receiver(ring, plans.on_sample, log, "plans")
-        receiver.start()
-        session.liveliness().declare_subscriber(keys.ALL_ALIVE, alive.on_sample, history=True)
-        pub = session.declare_publisher(
+        self.receiver = Receiver(ring, self.plans.on_sample, log, "plans")
+        self.receiver.start()
+        session.liveliness().declare_subscriber(keys.ALL_ALIVE, self.alive.on_sample, history=True)
+        self.pub = session.declare_publisher(
             keys.WORLD_STATE,
             encoding="application/msgpack",
-            congestion_control=lock_block,
+            congestion_control=zenoh.CongestionControl.BLOCK
+            if self.cfg.clock == "lockstep"
+            else zenoh.CongestionControl.DROP,
             express=True,
         )
-        t_wait = time.monotonic()
-        while not stop.is_set() and not set(ids) <= alive.snapshot():
-            if time.monotonic() - t_wait > cfg.start_timeout_s:
-                missing = sorted(set(ids) - alive.snapshot())
-                log.warning(
-                    "starting without %s: not alive after %.0f s", missing, cfg.start_timeout_s
-                )
-                break
-            stop.wait(0.05)
-        x = scenario.starts().astype(np.float64)
-        mocap = MocapRelay(cfg.mocap_type, cfg.mocap_host) if cfg.mode == "mocap" else None
-        tracked = np.ones(len(ids), dtype=bool)
-        traj, acts, ess_log = [x.copy()], [], []
-        reached = np.full(len(ids), -1)
-        collided = np.zeros(len(ids), dtype=bool)
-        lost_at: dict[str, int] = {}
-        seen_alive = alive.snapshot()
-        v = np.zeros_like(x)
-        t0 = time.monotonic()
-        reason = "stopped"
-        tick = 0
 
-        def state(tick: int, done: bool = False, why: str = "") -> bytes:
-            live = alive.snapshot()
-            drones = [
-                DroneState(
-                    id=a,
-                    position=tuple(x[i].tolist()),
-                    velocity=tuple(v[i].tolist()),
-                    collided=bool(collided[i]),
-                    reached=bool(reached[i] >= 0),
-                    alive=a in live,
-                    tracked=bool(tracked[i]),
-                )
-                for i, a in enumerate(ids)
-            ]
-            return encode(
-                WorldState(
-                    tick=tick,
-                    t_s=tick * scenario.limits.dt_s,
-                    stamp_ns=time.time_ns(),
-                    clock=cfg.clock,
-                    mode=cfg.mode,
-                    drones=drones,
-                    done=done,
-                    reason=why,
-                )
+    def _state(self, done: bool = False, why: str = "") -> bytes:
+        live = self.alive.snapshot()
+        drones = [
+            DroneState(
+                id=a,
+                position=tuple(self.x[i].tolist()),
+                velocity=tuple(self.v[i].tolist()),
+                collided=bool(self.collided[i]),
+                reached=bool(self.reached[i] >= 0),
+                alive=a in live,
+                tracked=bool(self.tracked[i]),
             )
+            for i, a in enumerate(self.ids)
+        ]
+        return encode(
+            WorldState(
+                tick=self.tick,
+                t_s=self.tick * self.scenario.limits.dt_s,
+                stamp_ns=time.time_ns(),
+                clock=self.cfg.clock,
+                mode=self.cfg.mode,
+                drones=drones,
+                done=done,
+                reason=why,
+            )
+        )
 
-        while not stop.is_set() and not estop.is_set():
-            pub.put(state(tick))
-            if cfg.clock == "lockstep":
-                deadline = time.monotonic() + cfg.deadline_s
-                last_put = time.monotonic()
-                with plans.cond:
-                    while not stop.is_set():
-                        live = alive.snapshot()
-                        waiting = [
-                            a
-                            for a in ids
-                            if a in live
-                            and not (
-                                a in plans.latest
-                                and plans.latest[a].tick == tick
-                                and plans.latest[a].ibr_round >= n_ibr
-                            )
-                        ]
-                        if not waiting:
-                            break
-                        now = time.monotonic()
-                        if now > deadline:
-                            log.warning(
-                                "tick %d: no final plan from %s within %.1f s; they hold",
-                                tick,
-                                waiting,
-                                cfg.deadline_s,
-                            )
-                            break
-                        if now - last_put > 0.5:  # a late subscriber may have missed the state
-                            plans.cond.release()
-                            try:
-                                pub.put(state(tick))
-                            finally:
-                                plans.cond.acquire()
-                            last_put = now
-                        plans.cond.wait(0.05)
-                    snapshot = dict(plans.latest)
-            else:
-                stop.wait(max(0.0, t0 + (tick + 1) * scenario.limits.dt_s - time.monotonic()))
-                with plans.cond:
-                    snapshot = dict(plans.latest)
-            if stop.is_set() or estop.is_set():
-                break
-            live = alive.snapshot()
-            for a in ids:
-                if a in seen_alive and a not in live and a not in lost_at:
-                    lost_at[a] = tick
-                    log.warning("agent %s lost at tick %d: its drone holds", a, tick)
-            seen_alive |= live
-            # A lost agent's plan is not executed, however fresh: its drone holds.
-            snapshot = {a: p for a, p in snapshot.items() if a in live}
-            if mocap is None:
-                x, v, ess = _step_drones(x, snapshot, ids, tick, scenario)
-            else:  # the drones fly themselves: the world relays where they are
-                poses, now = mocap.snapshot(), time.monotonic()
-                x_new = x.copy()
-                for i, a in enumerate(ids):
-                    p = poses.get(a)
-                    tracked[i] = p is not None and now - p[1] <= cfg.tracking_lost_s
-                    if p is not None:
-                        x_new[i] = p[0]
-                v = (x_new - x) / scenario.limits.dt_s
-                x = x_new
-                ess = [float(snapshot[a].ess) if a in snapshot else 0.0 for a in ids]
-            tick += 1
-            collided = world.collisions(x)
-            at_goal = np.linalg.norm(x - goals, axis=1) <= scenario.episode.goal_tolerance_m
-            reached[(reached < 0) & at_goal] = tick
-            traj.append(x.copy())
-            acts.append(v.copy())
-            ess_log.append(ess)
-            if scenario.episode.stop_at_goal and at_goal.all():
-                reason = "all drones at their goals"
-                break
-            if tick >= T:
-                reason = f"{T} steps"
-                break
-        if estop.is_set():
-            reason = "emergency stop"
-        elif stop.is_set():
-            reason = "interrupted"
-        if mocap is not None:
-            mocap.close()
-        pub.put(state(tick, done=True, why=reason))
-        time.sleep(0.3)  # let the last state and any command reply leave before the session closes
-    receiver.join(timeout=2.0)  # the session closed; see agent/node.py
-    record.update(
-        {
+    # --- the clock -----------------------------------------------------------------------------
+    def _wait_for_agents(self) -> None:
+        t_wait = time.monotonic()
+        while not self.stop.is_set() and not set(self.ids) <= self.alive.snapshot():
+            if time.monotonic() - t_wait > self.cfg.start_timeout_s:
+                missing = sorted(set(self.ids) - self.alive.snapshot())
+                log.warning(
+                    "starting without %s: not alive after %.0f s", missing, self.cfg.start_timeout_s
+                )
+                return
+            self.stop.wait(0.05)
+
+    def _lockstep_plans(self) -> dict[str, Plan]:
+        """Wait for every live agent's final plan (round N_IBR) of this tick, up to the
+        deadline, republishing the state now and then for late subscribers."""
+        n_ibr = self.scenario.episode.n_ibr
+        deadline = time.monotonic() + self.cfg.deadline_s
+        last_put = time.monotonic()
+        plans = self.plans
+        with plans.cond:
+            while not self.stop.is_set():
+                live = self.alive.snapshot()
+                waiting = [
+                    a
+                    for a in self.ids
+                    if a in live
+                    and not (
+                        a in plans.latest
+                        and plans.latest[a].tick == self.tick
+                        and plans.latest[a].ibr_round >= n_ibr
+                    )
+                ]
+                if not waiting:
+                    break
+                now = time.monotonic()
+                if now > deadline:
+                    log.warning(
+                        "tick %d: no final plan from %s within %.1f s; they hold",
+                        self.tick,
+                        waiting,
+                        self.cfg.deadline_s,
+                    )
+                    break
+                if now - last_put > 0.5:  # a late subscriber may have missed the state
+                    plans.cond.release()
+                    try:
+                        self.pub.put(self._state())
+                    finally:
+                        plans.cond.acquire()
+                    last_put = now
+                plans.cond.wait(0.05)
+            return dict(plans.latest)
+
+    def _free_plans(self, t0: float) -> dict[str, Plan]:
+        """Sleep until this tick's end on the wall clock; the latest plans then."""
+        dt = self.scenario.limits.dt_s
+        self.stop.wait(max(0.0, t0 + (self.tick + 1) * dt - time.monotonic()))
+        with self.plans.cond:
+            return dict(self.plans.latest)
+
+    def _advance(self, snapshot: dict[str, Plan], mocap: PoseSource | None) -> list[float]:
+        """One tick: move the drones (or read where they are), then judge them."""
+        dt = self.scenario.limits.dt_s
+        if mocap is None:
+            self.x, self.v, ess = step_drones(self.x, snapshot, self.ids, self.tick, self.scenario)
+        else:  # the drones fly themselves: the world relays where they are
+            poses, now = mocap.snapshot(), time.monotonic()
+            x_new = self.x.copy()
+            for i, a in enumerate(self.ids):
+                p = poses.get(a)
+                self.tracked[i] = p is not None and now - p[1] <= self.cfg.tracking_lost_s
+                if p is not None:
+                    x_new[i] = p[0]
+            self.v = (x_new - self.x) / dt
+            self.x = x_new
+            ess = [float(snapshot[a].ess) if a in snapshot else 0.0 for a in self.ids]
+        self.tick += 1
+        self.collided = self.world.collisions(self.x)
+        at_goal = (
+            np.linalg.norm(self.x - self.goals, axis=1) <= self.scenario.episode.goal_tolerance_m
+        )
+        self.reached[(self.reached < 0) & at_goal] = self.tick
+        return ess
+
+    def run(self) -> dict:
+        """Run the episode on the bus; return the run record."""
+        cfg, ep = self.cfg, self.scenario.episode
+        traj, acts, ess_log = [self.x.copy()], [], []
+        reason = "stopped"
+        with open_session(cfg.bus) as session:
+            self._declare(session)
+            self._wait_for_agents()
+            mocap = (
+                open_pose_source(cfg.mocap_type, cfg.mocap_host) if cfg.mode == "mocap" else None
+            )
+            seen_alive = self.alive.snapshot()
+            t0 = time.monotonic()
+            try:
+                while not self.stop.is_set() and not self.estop.is_set():
+                    self.pub.put(self._state())
+                    if cfg.clock == "lockstep":
+                        snapshot = self._lockstep_plans()
+                    else:
+                        snapshot = self._free_plans(t0)
+                    if self.stop.is_set() or self.estop.is_set():
+                        break
+                    live = self.alive.snapshot()
+                    for a in self.ids:
+                        if a in seen_alive and a not in live and a not in self.lost_at:
+                            self.lost_at[a] = self.tick
+                            log.warning("agent %s lost at tick %d: its drone holds", a, self.tick)
+                    seen_alive |= live
+                    # A lost agent's plan is not executed, however fresh: its drone holds.
+                    snapshot = {a: p for a, p in snapshot.items() if a in live}
+                    ess_log.append(self._advance(snapshot, mocap))
+                    traj.append(self.x.copy())
+                    acts.append(self.v.copy())
+                    if ep.stop_at_goal and self._all_at_goal():
+                        reason = "all drones at their goals"
+                        break
+                    if self.tick >= ep.steps:
+                        reason = f"{ep.steps} steps"
+                        break
+            finally:
+                if mocap is not None:
+                    mocap.close()
+            if self.estop.is_set():
+                reason = "emergency stop"
+            elif self.stop.is_set():
+                reason = "interrupted"
+            self.pub.put(self._state(done=True, why=reason))
+            time.sleep(0.3)  # let the last state and any command reply leave before closing
+        self.receiver.join(timeout=2.0)  # the session closed; see agent/node.py
+        return {
+            "scenario": self.scenario.name,
+            "clock": cfg.clock,
+            "ids": self.ids,
+            "dt_s": self.scenario.limits.dt_s,
             "steps": len(acts),
             "reason": reason,
             "positions": np.array(traj).tolist(),
-            "actions": np.array(acts).reshape(-1, len(ids), 3).tolist(),
+            "actions": np.array(acts).reshape(-1, len(self.ids), 3).tolist(),
             "ess": ess_log,
-            "reached_step": reached.tolist(),
-            "lost_at_step": lost_at,
-            "bad_messages": bad.snapshot(),
+            "reached_step": self.reached.tolist(),
+            "lost_at_step": self.lost_at,
+            "bad_messages": self.bad.snapshot(),
             "wall_time_s": time.monotonic() - t0,
         }
-    )
-    return record
+
+    def _all_at_goal(self) -> bool:
+        tol = self.scenario.episode.goal_tolerance_m
+        return bool((np.linalg.norm(self.x - self.goals, axis=1) <= tol).all())
+
+
+def run_world(cfg: WorldConfig, scenario: Scenario, stop: threading.Event) -> dict:
+    """Run the episode on the bus; return the run record."""
+    return WorldRun(cfg, scenario, stop).run()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `sim-world` console script."""
+    d = WorldConfig
     p = argparse.ArgumentParser(
         prog="sim-world", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--scenario", required=True, help="shipped scenario name or TOML path")
-    p.add_argument("--clock", choices=["free", "lockstep"], default="free", help="see above")
+    p.add_argument("--clock", choices=["free", "lockstep"], default=d.clock, help="see above")
     p.add_argument("--record", type=Path, help="write the run record (JSON) here")
-    p.add_argument("--deadline-s", type=float, default=10.0, help="lockstep: wait per tick at most")
     p.add_argument(
-        "--start-timeout-s", type=float, default=60.0, help="wait for the agents at most"
+        "--deadline-s", type=float, default=d.deadline_s, help="lockstep: wait per tick at most"
+    )
+    p.add_argument(
+        "--start-timeout-s", type=float, default=d.start_timeout_s, help="wait for the agents"
     )
     p.add_argument("--steps", type=int, help="override T")
+    p.add_argument("--seed", type=int, help="override the run seed")
+    p.add_argument("--samples", type=int, metavar="D", help="override D for every agent")
+    p.add_argument("--prior", metavar="SPEC", help="override every agent's prior")
+    p.add_argument("--beta", type=float, help="override every agent's beta")
     p.add_argument(
         "--world-mode",
         choices=["sim", "mocap"],
-        default="sim",
+        default=d.mode,
         help="sim: simulate the drones; mocap: relay motion-capture poses",
     )
     p.add_argument(
         "--mocap-type",
-        default="mock",
+        default=d.mocap_type,
         help="motioncapture backend: mock, vicon, optitrack, qualisys, vrpn, ...",
     )
     p.add_argument(
@@ -433,7 +442,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="backend host, or for mock its rigid bodies: 'cf1(x,y,z,qx,qy,qz,qw);...'",
     )
     p.add_argument(
-        "--tracking-lost-s", type=float, default=0.3, help="mocap: a pose older than this is lost"
+        "--tracking-lost-s",
+        type=float,
+        default=d.tracking_lost_s,
+        help="mocap: a pose older than this is lost",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
@@ -449,20 +461,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             record=args.record,
             deadline_s=args.deadline_s,
             start_timeout_s=args.start_timeout_s,
-            steps=args.steps,
             bus=bus_from_args(args),
             mode=args.world_mode,
             mocap_type=args.mocap_type,
             mocap_host=args.mocap_host,
             tracking_lost_s=args.tracking_lost_s,
         )
-        scenario = load_scenario(cfg.scenario).with_overrides(steps=cfg.steps)
+        scenario = load_scenario(cfg.scenario).with_overrides(
+            steps=args.steps,
+            seed=args.seed,
+            num_samples=args.samples,
+            prior=args.prior,
+            beta=args.beta,
+        )
         if cfg.record is not None and not cfg.record.parent.is_dir():
             raise ScenarioError(f"--record: folder {str(cfg.record.parent)!r} does not exist")
         sys.setswitchinterval(0.0001)  # as in the agent: let Zenoh's callbacks in promptly
         with stop_on_signals() as stop:
             record = run_world(cfg, scenario, stop)
-    except (ScenarioError, BusConfigError) as e:
+    except (ScenarioError, BusConfigError, MocapError) as e:
         print(f"sim-world: error: {e}", file=sys.stderr)
         return 2
     if cfg.record is not None:

@@ -1,5 +1,7 @@
 import pytest
 
+from tests.support.bus import Bus
+
 
 def pytest_addoption(parser):
     parser.addoption("--run-slow", action="store_true", help="also run the long sweeps")
@@ -20,3 +22,13 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(hw)
+
+
+@pytest.fixture
+def bus(tmp_path):
+    """A router on a free loopback port, and the world and agents started on it by the test."""
+    b = Bus(tmp_path)
+    try:
+        yield b
+    finally:
+        b.close()

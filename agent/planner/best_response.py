@@ -22,7 +22,10 @@ from agent.planner.geometry import Obstacles
 from agent.planner.mlp_rollout import mlp_closed_loop_utilities
 from agent.planner.utility import (
     NO_PEERS,
+    KernelDynamics,
     UtilityWeights,
+    kernel_reward,
+    kernel_world,
     open_loop_utilities,
     positions_utilities,
 )
@@ -96,18 +99,11 @@ def _closed_loop_positions(
 
 
 def _utilities_of_positions(P: np.ndarray, problem: AgentProblem) -> np.ndarray:
-    w, obs = problem.weights, problem.obstacles
     return positions_utilities(
         np.ascontiguousarray(P),
         np.ascontiguousarray(problem.goal, dtype=np.float64),
-        obs.spheres,
-        obs.boxes,
-        obs.bounds,
-        np.ascontiguousarray(problem.peers, dtype=np.float64),
-        w.goal_weight,
-        w.collision_weight,
-        w.safety_radius_m,
-        w.separation_m,
+        kernel_world(problem.obstacles, problem.peers),
+        kernel_reward(problem.weights),
     )
 
 
@@ -122,30 +118,18 @@ def sample_utilities(
     Returns:
         (D,) utilities.
     """
-    p, lim, w, obs = problem, problem.limits, problem.weights, problem.obstacles
-    peers = np.ascontiguousarray(p.peers, dtype=np.float64)
-    goal = np.ascontiguousarray(p.goal, dtype=np.float64)
-    x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
+    lim = problem.limits
+    goal = np.ascontiguousarray(problem.goal, dtype=np.float64)
+    x0 = np.ascontiguousarray(problem.x0, dtype=np.float64)
     # The arguments every kernel shares: the world, the dynamics' limits, the reward weights.
-    world = (obs.spheres, obs.boxes, obs.bounds, peers)
-    dyn = (lim.dt_s, lim.speed_min_mps, lim.speed_max_mps)
-    rew = (w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m)
+    world = kernel_world(problem.obstacles, problem.peers)
+    dyn = KernelDynamics(lim.dt_s, lim.speed_min_mps, lim.speed_max_mps)
+    rew = kernel_reward(problem.weights)
     if not prior.closed_loop:
-        return open_loop_utilities(x0, A_bar, dA, goal, *world, *dyn, *rew)
-    mlp = getattr(prior, "compiled_mlp", None)
-    if mlp is not None:  # an MLP policy: the fused kernel runs it inside the rollout
-        Wp, c1 = prior.folded_first_layer(goal)
-        policy = (
-            Wp,
-            c1,
-            mlp.W2,
-            mlp.b2,
-            mlp.W3,
-            mlp.b3,
-            mlp.relu,
-            np.float32(min(mlp.clip_mps, 3e38)),
-        )
-        return mlp_closed_loop_utilities(x0, A_bar, dA, goal, *policy, *world, *dyn, *rew)
+        return open_loop_utilities(x0, A_bar, dA, goal, world, dyn, rew)
+    policy = prior.compiled_policy(goal)
+    if policy is not None:  # an MLP policy: the fused kernel runs it inside the rollout
+        return mlp_closed_loop_utilities(x0, A_bar, dA, goal, policy, world, dyn, rew)
     P, _ = _closed_loop_positions(A_bar, dA, problem, prior)
     return _utilities_of_positions(P, problem)
 

@@ -59,13 +59,32 @@ class EpisodeResult:
     steps: int
 
 
+def plan_at_age(seq: np.ndarray, age: int) -> np.ndarray:
+    """What is left of a sequence planned ``age`` steps ago: its steps from ``age`` on, padded
+    with its last step to the full length (all last steps once ``age >= H``).
+
+    Both the world (executing a plan) and an agent (predicting a peer) use it; each decides
+    itself whether a plan that old may still be used (``0 <= age < H``).
+
+    Args:
+        seq: (..., H, 3) actions or positions. age: steps since it was planned, >= 0.
+
+    Returns:
+        (..., H, 3), a new array.
+    """
+    if age < 0:
+        raise ValueError(f"plan_at_age: age must be >= 0, got {age}")
+    H = seq.shape[-2]
+    return seq[..., np.minimum(np.arange(H) + age, H - 1), :]
+
+
 def shift_plan(A_bar: np.ndarray) -> np.ndarray:
     """Warm start for the next tick: drop the executed step and repeat the last one.
 
     Args:
         A_bar: (..., H, 3) means.
     """
-    return np.concatenate([A_bar[..., 1:, :], A_bar[..., -1:, :]], axis=-2)
+    return plan_at_age(A_bar, 1)
 
 
 def run_episode(

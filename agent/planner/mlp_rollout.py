@@ -14,14 +14,17 @@ sample and is computed once per update, leaving a 3 -> hidden layer per sample a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
-from agent.planner.utility import _add_step_cost, speed_scale
+from agent.planner.utility import add_step_cost, speed_scale
 
-# Rational approximation of tanh on float32 (max abs error 4e-7 against float64 tanh): unlike
-# libm's tanhf it vectorises, and tanh is most of the MLP's non-matmul cost.
+# Rational approximation of tanh on float32: Eigen's `generic_fast_tanh_float`
+# (Eigen/src/Core/MathFunctionsImpl.h), a 13/6 odd rational minimax fit on [-7.9053, 7.9053],
+# clamped outside. Measured here: max abs error 4e-7 against float64 tanh. Unlike libm's tanhf it
+# vectorises, and tanh is most of the MLP's non-matmul cost.
 _TANH_CLAMP = np.float32(7.90531110763549805)
 _A = [
     np.float32(c)
@@ -112,6 +115,31 @@ class MLPWeights:
         c = np.asarray(goal, dtype=np.float64) @ (W1[3:6] + W1[6:9]) + self.b1
         return np.ascontiguousarray(Wp, dtype=np.float32), np.ascontiguousarray(c, dtype=np.float32)
 
+    def policy(self, goal: np.ndarray) -> MLPPolicy:
+        """The kernels' arguments for this policy steering to ``goal``."""
+        Wp, c1 = self.first_layer(goal)
+        clip = np.float32(min(self.clip_mps, 3e38))
+        return MLPPolicy(Wp, c1, self.W2, self.b2, self.W3, self.b3, self.relu, clip)
+
+
+class MLPPolicy(NamedTuple):
+    """An `MLPWeights` policy with its first layer folded for one goal, as the kernels take it.
+
+    Attributes:
+        Wp: (3, n1) float32 weights on the position. c1: (n1,) float32 goal part and bias.
+        W2, b2, W3, b3: the other layers (float32). relu: ReLU hidden layers, else tanh.
+        clip: float32 per-component output clip [m/s].
+    """
+
+    Wp: np.ndarray
+    c1: np.ndarray
+    W2: np.ndarray
+    b2: np.ndarray
+    W3: np.ndarray
+    b3: np.ndarray
+    relu: bool
+    clip: np.float32
+
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _activate(h, b, relu):
@@ -129,8 +157,9 @@ def _activate(h, b, relu):
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
-def _forward(px, py, pz, Wp, c1, W2, b2, W3, b3, clip, relu, h1, h2, out):
+def _forward(px, py, pz, policy, h1, h2, out):
     """out (D, 3) = the MLP's actions at positions (px, py, pz) (float64 [m])."""
+    Wp, c1, W2, b2, W3, b3, relu, clip = policy
     D = px.shape[0]
     n1 = Wp.shape[1]
     for d in range(D):
@@ -147,78 +176,40 @@ def _forward(px, py, pz, Wp, c1, W2, b2, W3, b3, clip, relu, h1, h2, out):
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
-def mlp_policy_actions(P, Wp, c1, W2, b2, W3, b3, relu, clip):
+def mlp_policy_actions(P, policy):
     """Policy actions for positions P (N, 3) float64 [m]; returns (N, 3) float64 [m/s]."""
     N = P.shape[0]
-    h1 = np.empty((N, Wp.shape[1]), np.float32)
-    h2 = np.empty((N, W2.shape[1]), np.float32)
+    h1 = np.empty((N, policy.Wp.shape[1]), np.float32)
+    h2 = np.empty((N, policy.W2.shape[1]), np.float32)
     out = np.empty((N, 3), np.float32)
-    _forward(
-        P[:, 0].copy(),
-        P[:, 1].copy(),
-        P[:, 2].copy(),
-        Wp,
-        c1,
-        W2,
-        b2,
-        W3,
-        b3,
-        clip,
-        relu,
-        h1,
-        h2,
-        out,
-    )
+    _forward(P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy(), policy, h1, h2, out)
     return out.astype(np.float64)
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
-def mlp_closed_loop_utilities(
-    x0,
-    A_bar,
-    dA,
-    goal,
-    Wp,
-    c1,
-    W2,
-    b2,
-    W3,
-    b3,
-    relu,
-    clip,
-    spheres,
-    boxes,
-    bounds,
-    peers,
-    dt,
-    vmin,
-    vmax,
-    wg,
-    wc,
-    rs,
-    sep,
-):
+def mlp_closed_loop_utilities(x0, A_bar, dA, goal, policy, world, dyn, rew):
     """Utilities of D closed-loop rollouts ``a = pi(s) + A_bar + dA`` (Algorithm 1, l.8-16).
 
     Args:
         x0: (3,) start [m]. A_bar: (H, 3) residual mean [m/s]. dA: (H, 3, D) perturbations.
-        Wp, c1: the folded first layer for this goal (`MLPWeights.first_layer`).
+        goal: (3,) [m]. policy: `MLPPolicy` folded for this goal. world, dyn, rew: as in
+            `agent.planner.utility.open_loop_utilities`.
 
     Returns:
         (D,) float64 utilities.
     """
+    dt, vmin, vmax = dyn
     H = A_bar.shape[0]
     D = dA.shape[2]
-    n2 = W2.shape[1]
     px = np.full(D, x0[0])
     py = np.full(D, x0[1])
     pz = np.full(D, x0[2])
     U = np.zeros(D)
-    h1 = np.empty((D, Wp.shape[1]), np.float32)
-    h2 = np.empty((D, n2), np.float32)
+    h1 = np.empty((D, policy.Wp.shape[1]), np.float32)
+    h2 = np.empty((D, policy.W2.shape[1]), np.float32)
     pi = np.empty((D, 3), np.float32)
     for k in range(H):
-        _forward(px, py, pz, Wp, c1, W2, b2, W3, b3, clip, relu, h1, h2, pi)  # l.11: pi(s, g)
+        _forward(px, py, pz, policy, h1, h2, pi)  # l.11: pi(s, g)
         mx, my, mz = A_bar[k, 0], A_bar[k, 1], A_bar[k, 2]
         for d in range(D):  # l.12: a = pi(s, g) + A_bar + eps
             ax = pi[d, 0] + mx + dA[k, 0, d]
@@ -228,5 +219,5 @@ def mlp_closed_loop_utilities(
             px[d] += s * ax
             py[d] += s * ay
             pz[d] += s * az
-        _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep)
+        add_step_cost(k, px, py, pz, U, goal, world, rew)
     return U

@@ -26,6 +26,7 @@ the derivation and the measured effective sample sizes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -113,7 +114,54 @@ def trajectory_utility(
 
 # --- compiled kernels ----------------------------------------------------------------------
 # Layout: samples are the innermost (contiguous) axis, so that every loop over d is a
-# straight SIMD loop; time is the outer loop, as in the paper's rollout.
+# straight SIMD loop; time is the outer loop, as in the paper's rollout. The kernels take their
+# arguments packed in these named tuples (numba passes them as plain structs, at no cost).
+
+
+class KernelWorld(NamedTuple):
+    """The geometry every kernel scores against (float64, C-contiguous).
+
+    Attributes:
+        spheres: (S, 4) centre and radius [m]. boxes: (B, 6) min and max corners [m].
+        bounds: (6,) min and max corners [m]. peers: (P, H, 3) predicted peer positions [m].
+    """
+
+    spheres: np.ndarray
+    boxes: np.ndarray
+    bounds: np.ndarray
+    peers: np.ndarray
+
+
+class KernelDynamics(NamedTuple):
+    """The single integrator's step [s] and speed limits [m/s] (`Limits`)."""
+
+    dt: float
+    vmin: float
+    vmax: float
+
+
+class KernelReward(NamedTuple):
+    """`UtilityWeights` as the kernels read them: goal and collision weights, safety radius and
+    separation [m]."""
+
+    wg: float
+    wc: float
+    rs: float
+    sep: float
+
+
+def kernel_world(obstacles: Obstacles, peers: np.ndarray) -> KernelWorld:
+    """The kernels' view of the obstacles and the peers' predictions."""
+    return KernelWorld(
+        obstacles.spheres,
+        obstacles.boxes,
+        obstacles.bounds,
+        np.ascontiguousarray(peers, np.float64),
+    )
+
+
+def kernel_reward(w: UtilityWeights) -> KernelReward:
+    return KernelReward(w.goal_weight, w.collision_weight, w.safety_radius_m, w.separation_m)
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
@@ -150,7 +198,10 @@ def speed_scale(ax, ay, az, dt, vmin, vmax):
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep):
+def add_step_cost(k, px, py, pz, U, goal, world, rew):
+    """Add step k's reward (Eq. 1) at the positions (px, py, pz) to every sample's U."""
+    spheres, boxes, bounds, peers = world
+    wg, wc, rs, sep = rew
     D = px.shape[0]
     gx, gy, gz = goal[0], goal[1], goal[2]
     # The bounding box of this step's sample cloud lets every zone that cannot touch any
@@ -203,18 +254,18 @@ def _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
-def open_loop_utilities(
-    x0, A_bar, dA, goal, spheres, boxes, bounds, peers, dt, vmin, vmax, wg, wc, rs, sep
-):
+def open_loop_utilities(x0, A_bar, dA, goal, world, dyn, rew):
     """Roll out ``A_bar + dA`` for every sample and return the utilities (Eq. 1).
 
     Args:
         x0: (3,) start [m]. A_bar: (H, 3) mean [m/s]. dA: (H, 3, D) perturbations [m/s].
-        peers: (P, H, 3) predicted peer positions [m] (P may be 0).
+        goal: (3,) [m]. world: `KernelWorld` (its peers may number 0). dyn: `KernelDynamics`.
+        rew: `KernelReward`.
 
     Returns:
         (D,) float64 utilities.
     """
+    dt, vmin, vmax = dyn
     H = A_bar.shape[0]
     D = dA.shape[2]
     px = np.full(D, x0[0])
@@ -231,12 +282,12 @@ def open_loop_utilities(
             px[d] += s * ax
             py[d] += s * ay
             pz[d] += s * az
-        _add_step_cost(k, px, py, pz, U, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep)
+        add_step_cost(k, px, py, pz, U, goal, world, rew)
     return U
 
 
 @nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
-def positions_utilities(P, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep):
+def positions_utilities(P, goal, world, rew):
     """Utilities of given rollouts (closed-loop priors roll out outside the kernel).
 
     Args:
@@ -249,7 +300,5 @@ def positions_utilities(P, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep)
     D = P.shape[2]
     U = np.zeros(D)
     for k in range(H):
-        _add_step_cost(
-            k, P[k, 0], P[k, 1], P[k, 2], U, goal, spheres, boxes, bounds, peers, wg, wc, rs, sep
-        )
+        add_step_cost(k, P[k, 0], P[k, 1], P[k, 2], U, goal, world, rew)
     return U

@@ -1,7 +1,7 @@
 """Default policies q (paper Eq. 5) and the spec grammar that names them."""
 
 from agent.priors.base import GaussianPrior, Prior, UniformPrior
-from agent.priors.spec import PriorSpec, PriorSpecError, build_prior, parse_prior_spec
+from agent.priors.spec import PriorSpec, PriorSpecError, load_prior, parse_prior_spec
 
 __all__ = [
     "GaussianPrior",
@@ -9,6 +9,6 @@ __all__ = [
     "PriorSpec",
     "PriorSpecError",
     "UniformPrior",
-    "build_prior",
+    "load_prior",
     "parse_prior_spec",
 ]

@@ -25,14 +25,14 @@ from typing import Literal
 
 import numpy as np
 
-from agent.planner.mlp_rollout import MLPWeights, mlp_policy_actions
+from agent.planner.mlp_rollout import MLPPolicy, MLPWeights, mlp_policy_actions
 from agent.priors import sampling
-from agent.priors.base import Prior
+from agent.priors.base import Prior, check_informed
 from agent.priors.layout import ACT_DIM, OBS_DIM, OBS_LAYOUT, observation
+from bus_schemas.limits import MAX_MODEL_BYTES
 
 Executor = Literal["auto", "compiled", "onnxruntime"]
 DEFAULT_MODEL = "informed-v1.onnx"
-MAX_MODEL_BYTES = 64 * 1024 * 1024
 
 
 class PriorLoadError(ValueError):
@@ -227,6 +227,7 @@ class InformedPrior(Prior):
     Each rollout step executes ``pi(s, g) + A_bar[k] + eps``, ``eps ~ N(0, sigma^2 I)`` [m/s].
     """
 
+    kind = "informed"
     closed_loop = True
 
     def __init__(
@@ -236,8 +237,10 @@ class InformedPrior(Prior):
         sigma_mps: float = 0.5,
         executor: Executor = "auto",
     ) -> None:
-        if not sigma_mps >= 0:
-            raise ValueError(f"InformedPrior: sigma must be >= 0, got {sigma_mps}")
+        try:
+            check_informed(sigma_mps)
+        except ValueError as e:
+            raise ValueError(f"InformedPrior: {e}") from None
         super().__init__(eps_mps=sigma_mps)
         if executor not in ("auto", "compiled", "onnxruntime"):
             raise ValueError(
@@ -256,7 +259,7 @@ class InformedPrior(Prior):
         self.model = pm
         self.sigma_mps = float(sigma_mps)
         self.executor = "onnxruntime" if executor == "onnxruntime" or pm.mlp is None else "compiled"
-        self._folded: tuple[tuple[float, ...], tuple[np.ndarray, np.ndarray]] | None = None
+        self._folded: tuple[tuple[float, ...], MLPPolicy] | None = None
 
     @property
     def prior_id(self) -> str:
@@ -266,23 +269,22 @@ class InformedPrior(Prior):
         return f"informed:{model}sigma={self.sigma_mps:g}"
 
     @property
+    def spread_mps(self) -> float:
+        return self.sigma_mps
+
+    @property
     def model_sha256(self) -> str:
         return self.model.sha256
 
-    @property
-    def compiled_mlp(self) -> MLPWeights | None:
-        """The weights for the planner's fused kernel, or None to use `act` step by step."""
-        return self.model.mlp if self.executor == "compiled" else None
-
-    def folded_first_layer(self, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`MLPWeights.first_layer` for ``goal``, cached for the last goal seen."""
+    def compiled_policy(self, goal: np.ndarray) -> MLPPolicy | None:
+        """The folded MLP for the fused kernel (cached for the last goal seen), or None when the
+        onnxruntime executor runs the model."""
+        if self.executor != "compiled":
+            return None
         key = tuple(float(x) for x in np.asarray(goal).reshape(3))
         if self._folded is None or self._folded[0] != key:
-            self._folded = (key, self.model.mlp.first_layer(np.array(key)))
+            self._folded = (key, self.model.mlp.policy(np.array(key)))
         return self._folded[1]
-
-    def _base_perturbations(self, rng: np.random.Generator, D: int, H: int) -> np.ndarray:
-        return np.zeros((H, 3, D))
 
     def perturbations(self, rng: np.random.Generator, D: int, H: int) -> np.ndarray:
         # Only epsilon: the policy part is computed inside the rollout, step by step.
@@ -291,11 +293,8 @@ class InformedPrior(Prior):
         return np.zeros((H, 3, D))
 
     def act(self, states: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        if self.executor == "compiled":
-            m = self.model.mlp
-            Wp, c1 = self.folded_first_layer(goal)
+        policy = self.compiled_policy(goal)
+        if policy is not None:
             P = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, 3)
-            return mlp_policy_actions(
-                P, Wp, c1, m.W2, m.b2, m.W3, m.b3, m.relu, np.float32(min(m.clip_mps, 3e38))
-            )
+            return mlp_policy_actions(P, policy)
         return self.model.run_onnxruntime(observation(states, goal))

@@ -14,6 +14,10 @@ uninformed prior; for ``informed``, ``sigma`` is that spread (the paper's sigma)
 path to an ONNX policy (relative paths are taken from the working directory); without it the
 shipped model is used. In a TOML scenario the same spec may be written as a table:
 ``prior = { kind = "gaussian", sigma = 0.5 }``.
+
+Parsing checks the grammar and every value's range and builds nothing: it is cheap, and a spec
+naming a model on another computer parses. `PriorSpec.load` is the explicit step that constructs
+the prior (for ``informed``: opens and checks the model with onnxruntime).
 """
 
 from __future__ import annotations
@@ -22,17 +26,26 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from agent.priors.base import GaussianPrior, Prior, UniformPrior
+from agent.priors.base import (
+    GaussianPrior,
+    Prior,
+    UniformPrior,
+    check_gaussian,
+    check_informed,
+    check_uniform,
+)
 
 
 class PriorSpecError(ValueError):
-    """Raised when a prior spec does not parse or names a bad parameter or value."""
+    """Raised when a prior spec does not parse, names a bad parameter or value, or (on `load`)
+    cannot be loaded."""
 
 
 @dataclass(frozen=True)
 class _Kind:
     params: Mapping[str, float | str | None]  # name -> default; a str/None default takes text
-    build: Callable[..., Prior]
+    check: Callable[..., None]  # the values' ranges, without building anything
+    load: Callable[..., Prior]
 
 
 def _informed(model: str | None, sigma: float) -> Prior:
@@ -44,13 +57,17 @@ def _informed(model: str | None, sigma: float) -> Prior:
 _KINDS: dict[str, _Kind] = {
     "uniform": _Kind(
         {"half_width": 1.0, "eps": 0.0},
+        check_uniform,
         lambda half_width, eps: UniformPrior(half_width_mps=half_width, eps_mps=eps),
     ),
     "gaussian": _Kind(
         {"sigma": 0.5, "eps": 0.0},
+        check_gaussian,
         lambda sigma, eps: GaussianPrior(sigma_mps=sigma, eps_mps=eps),
     ),
-    "informed": _Kind({"model": None, "sigma": 0.5}, _informed),
+    "informed": _Kind(
+        {"model": None, "sigma": 0.5}, lambda model, sigma: check_informed(sigma), _informed
+    ),
 }
 
 
@@ -61,11 +78,28 @@ class PriorSpec:
     kind: str
     params: tuple[tuple[str, float | str | None], ...]
 
-    def build(self) -> Prior:
-        """Construct the prior this spec describes."""
+    @property
+    def model(self) -> str | None:
+        """The model path of an ``informed`` spec (None: the shipped model, or another kind)."""
+        value = dict(self.params).get("model")
+        return value if isinstance(value, str) else None
+
+    def with_model(self, path: str | None) -> PriorSpec:
+        """The same spec with its model path replaced (``informed`` only)."""
+        if self.kind != "informed":
+            raise PriorSpecError(f"prior spec '{self}': only informed takes a model")
+        return PriorSpec(self.kind, tuple((k, path if k == "model" else v) for k, v in self.params))
+
+    def load(self) -> Prior:
+        """Construct the prior this spec describes (for ``informed``, load and check its model).
+
+        Raises:
+            PriorSpecError: the prior cannot be built; for a model, `PriorLoadError`'s message
+                (the file and why) follows the spec.
+        """
         try:
-            return _KINDS[self.kind].build(**dict(self.params))
-        except ValueError as e:
+            return _KINDS[self.kind].load(**dict(self.params))
+        except ValueError as e:  # PriorLoadError is a ValueError
             raise PriorSpecError(f"prior spec '{self}': {e}") from e
 
     def __str__(self) -> str:
@@ -114,8 +148,8 @@ def _from_parts(text: str, kind: str, raw: Mapping[str, Any]) -> PriorSpec:
                     f"prior spec '{text}': {name} must be a non-empty text, got {value!r}"
                 )
             params[name] = None if value is None else value.strip()
-    try:  # the prior's constructor checks the values (sigma > 0, ...) with its own message
-        _KINDS[kind].build(**params)
+    try:
+        _KINDS[kind].check(**params)
     except ValueError as e:
         raise PriorSpecError(f"prior spec '{text}': {e}") from None
     return PriorSpec(kind, tuple(params.items()))
@@ -149,8 +183,12 @@ def parse_prior_spec(spec: str | Mapping[str, Any]) -> PriorSpec:
     return _from_parts(text, kind.strip(), raw)
 
 
-def build_prior(spec: str | Mapping[str, Any] | PriorSpec) -> Prior:
-    """Parse (if needed) and build a prior."""
+def load_prior(spec: str | Mapping[str, Any] | PriorSpec) -> Prior:
+    """Parse (if needed) and load a prior.
+
+    Raises:
+        PriorSpecError: the spec does not parse or the prior cannot be loaded.
+    """
     if not isinstance(spec, PriorSpec):
         spec = parse_prior_spec(spec)
-    return spec.build()
+    return spec.load()

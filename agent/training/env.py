@@ -24,7 +24,7 @@ import numpy as np
 
 from agent.planner.dynamics import Limits, clip_speed
 from agent.priors.layout import observation
-from sim_world.scenario import load_scenario
+from scenario.files import load_scenario
 
 
 @dataclass(frozen=True)

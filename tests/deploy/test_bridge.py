@@ -2,20 +2,14 @@
 
 import threading
 import time
-from unittest import mock
 
 import numpy as np
 import pytest
-from cflib.crazyflie.commander import Commander
-from cflib.crazyflie.extpos import Extpos
-from cflib.crazyflie.high_level_commander import HighLevelCommander
-from cflib.crazyflie.log import Log
-from cflib.crazyflie.param import Param
-from cflib.crazyflie.supervisor import Supervisor
 
-from deploy.bridge import Bridge, DroneLink, LinkError, connect_fleet
+from deploy.bridge import Bridge, LinkError, connect_fleet
 from deploy.fleet import parse_fleet
 from deploy.safety import Action
+from tests.support.crazyflies import factory
 
 BOUNDS = (0, 0, 0, 8, 6, 3)
 
@@ -37,32 +31,6 @@ def fleet(n=2, **safety):
         },
         "test",
     )
-
-
-class FakeCrazyflie:
-    """Only the sub-objects the bridge uses, each autospec'd against cflib's class."""
-
-    def __init__(self):
-        self.high_level_commander = mock.create_autospec(HighLevelCommander, instance=True)
-        self.commander = mock.create_autospec(Commander, instance=True)
-        self.supervisor = mock.create_autospec(Supervisor, instance=True)
-        self.extpos = mock.create_autospec(Extpos, instance=True)
-        self.param = mock.create_autospec(Param, instance=True)
-        self.log = mock.create_autospec(Log, instance=True)
-
-
-def factory(fail=()):
-    made = {}
-
-    def make(cfg, timeout_s):
-        if cfg.id in fail:
-            raise LinkError(f"{cfg.id} ({cfg.uri}): Cannot find a Crazyradio Dongle")
-        cf = FakeCrazyflie()
-        closer = mock.Mock()
-        made[cfg.id] = (cf, closer)
-        return DroneLink(cfg, cf, closer)
-
-    return make, made
 
 
 def flying_bridge(n=2, **safety):

@@ -3,7 +3,7 @@
 import subprocess
 import time
 
-from tests.clis import console
+from tests.support.clis import console
 
 FLEET = """
 [types.cf21]

@@ -1,5 +1,5 @@
-"""The deploy layer on a live bus: the world relaying motion capture (motioncapture's mock
-backend), and the bridge flying autospec'd Crazyflies from real agents' plans."""
+"""The deploy layer on a live bus: the bridge flying autospec'd Crazyflies from real agents'
+plans."""
 
 import json
 import subprocess
@@ -8,49 +8,15 @@ import time
 
 import numpy as np
 
-from bus_schemas import keys
-from bus_schemas.messages import WorldState, decode
 from bus_schemas.session import BusConfig
 from deploy.cli import fly
 from deploy.fleet import parse_fleet
-from tests.clis import console
-from tests.deploy.test_bridge import factory
-from tests.runtime.conftest import (
-    bus,  # noqa: F401 - the fixture
-    child_env,
-)
+from tests.support.bus import child_env
+from tests.support.clis import console
+from tests.support.crazyflies import factory
 
 
-def test_the_world_relays_motion_capture_poses(bus):  # noqa: F811
-    bodies = "cf1(1.5,3.0,1.2,0,0,0,1);cf2(6.5,3.0,0.8,0,0,0,1)"
-    states = []
-    bus.router.declare_subscriber(
-        keys.WORLD_STATE, lambda s: states.append(decode(s.payload.to_bytes(), WorldState, key="k"))
-    )
-    bus.world(
-        "swap-gap",
-        "--world-mode",
-        "mocap",
-        "--mocap-type",
-        "mock",
-        "--mocap-host",
-        bodies,
-        "--start-timeout-s",
-        "0.5",
-        "--steps",
-        "10",
-    )
-    assert bus.procs["world"].wait(timeout=60) == 0, bus.logs()
-    late = [s for s in states if s.tick >= 2]
-    assert late and all(s.mode == "mocap" for s in late)
-    pos = {d.id: d.position for d in late[-1].drones}
-    assert set(pos) == {"cf1", "cf2"}  # the library reports float32 positions
-    np.testing.assert_allclose(pos["cf1"], (1.5, 3.0, 1.2), atol=1e-6)
-    np.testing.assert_allclose(pos["cf2"], (6.5, 3.0, 0.8), atol=1e-6)
-    assert all(d.tracked for d in late[-1].drones)
-
-
-def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):  # noqa: F811
+def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):
     bus.world("swap-gap", "--steps", "100000")
     bus.agent("cf1", "swap-gap", "--max-rate-hz", "20")
     bus.agent("cf2", "swap-gap", "--max-rate-hz", "20")

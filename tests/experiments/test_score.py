@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from experiments.score import baseline_utilities, fly_random, normalized, run_utility, score_policy
-from sim_world import load_scenario
+from scenario import load_scenario
 
 SEEDS = list(range(10))
 

@@ -5,7 +5,7 @@ Every error names the file, the field and what was wrong, for example::
     env1.toml: agents[0].start: (12.0, 1.0, 1.0) is outside the bounds (0, 0, 0)..(10, 10, 4)
 
 The format, field by field, is in docs/scenarios.md; the shipped files in this package's
-``scenarios/`` folder are examples of every field.
+``shipped/`` folder are examples of every field.
 """
 
 from __future__ import annotations
@@ -29,6 +29,20 @@ from agent.planner.ibr import ORDERS, AgentParams
 from agent.planner.utility import UtilityWeights
 from agent.priors.spec import PriorSpec, PriorSpecError, parse_prior_spec
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+from bus_schemas.limits import (
+    MAX_AGENTS,
+    MAX_HORIZON,
+    MAX_OBSTACLES,
+    MAX_ROUNDS,
+    MAX_SAMPLES,
+    MAX_SEED,
+    MAX_STEPS,
+    LimitError,
+    check_beta,
+    check_samples,
+    check_seed,
+    check_steps,
+)
 
 
 class ScenarioError(ValueError):
@@ -38,8 +52,8 @@ class ScenarioError(ValueError):
 Vec3 = tuple[float, float, float]
 Positive = Annotated[float, msgspec.Meta(gt=0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0)]
-MAX_AGENTS = 64
-MAX_OBSTACLES = 4096
+Samples = Annotated[int, msgspec.Meta(ge=1, le=MAX_SAMPLES)]
+Rounds = Annotated[int, msgspec.Meta(ge=1, le=MAX_ROUNDS)]
 
 
 class _Sphere(msgspec.Struct, forbid_unknown_fields=True):
@@ -62,19 +76,19 @@ class _World(msgspec.Struct, forbid_unknown_fields=True):
 
 class _Planner(msgspec.Struct, forbid_unknown_fields=True):
     dt_s: Positive = 0.2
-    horizon_steps: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 20
-    steps: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = 80
-    num_samples: Annotated[int, msgspec.Meta(ge=1, le=1_000_000)] = 100
+    horizon_steps: Annotated[int, msgspec.Meta(ge=1, le=MAX_HORIZON)] = 20
+    steps: Annotated[int, msgspec.Meta(ge=1, le=MAX_STEPS)] = 80
+    num_samples: Samples = 100
     beta: NonNegative = 0.1
     prior: str | dict[str, Any] = "uniform"
-    ibr_rounds: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 3
-    updates_per_round: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 1
+    ibr_rounds: Rounds = 3
+    updates_per_round: Rounds = 1
     order: str = "sequential"
     speed_min_mps: NonNegative = 0.0
     speed_max_mps: Positive = 1.0
     goal_tolerance_m: Positive = 0.3
     stop_at_goal: bool = True
-    seed: Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)] = 0
+    seed: Annotated[int, msgspec.Meta(ge=0, le=MAX_SEED)] = 0
 
 
 class _Utility(msgspec.Struct, forbid_unknown_fields=True):
@@ -90,7 +104,7 @@ class _Agent(msgspec.Struct, forbid_unknown_fields=True):
     goal: Vec3
     beta: NonNegative | None = None
     prior: str | dict[str, Any] | None = None
-    num_samples: Annotated[int, msgspec.Meta(ge=1, le=1_000_000)] | None = None
+    num_samples: Samples | None = None
     group: str | None = None
 
 
@@ -121,9 +135,13 @@ class AgentConfig:
     num_samples: int
     group: str | None = None
 
-    def params(self) -> AgentParams:
-        """The planner's view of this agent (builds the prior)."""
-        return AgentParams(beta=self.beta, prior=self.prior.build(), num_samples=self.num_samples)
+    def load_params(self) -> AgentParams:
+        """The planner's view of this agent; loads the prior (for ``informed``, its model).
+
+        Raises:
+            PriorSpecError: the prior cannot be loaded.
+        """
+        return AgentParams(beta=self.beta, prior=self.prior.load(), num_samples=self.num_samples)
 
 
 @dataclass(frozen=True)
@@ -172,26 +190,23 @@ class Scenario:
         """A copy with command-line overrides applied to every agent; bad values raise
         `ScenarioError` naming the option."""
         episode, agents = self.episode, list(self.agents)
-        if seed is not None:
-            if seed < 0:
-                raise ScenarioError(f"--seed must be >= 0, got {seed}")
-            episode = dataclasses.replace(episode, seed=seed)
-        if order is not None:
-            if order not in ORDERS:
-                raise ScenarioError(f"--order must be one of {', '.join(ORDERS)}, got {order!r}")
-            episode = dataclasses.replace(episode, order=order)
-        if steps is not None:
-            if steps < 1:
-                raise ScenarioError(f"--steps must be >= 1, got {steps}")
-            episode = dataclasses.replace(episode, steps=steps)
-        if num_samples is not None:
-            if not 1 <= num_samples <= 1_000_000:
-                raise ScenarioError(f"--samples must be in 1..1000000, got {num_samples}")
-            agents = [dataclasses.replace(a, num_samples=num_samples) for a in agents]
-        if beta is not None:
-            if not (beta >= 0 and math.isfinite(beta)):
-                raise ScenarioError(f"--beta must be a finite number >= 0, got {beta}")
-            agents = [dataclasses.replace(a, beta=beta) for a in agents]
+        if order is not None and order not in ORDERS:
+            raise ScenarioError(f"--order must be one of {', '.join(ORDERS)}, got {order!r}")
+        try:
+            if seed is not None:
+                episode = dataclasses.replace(episode, seed=check_seed(seed, "--seed"))
+            if order is not None:
+                episode = dataclasses.replace(episode, order=order)
+            if steps is not None:
+                episode = dataclasses.replace(episode, steps=check_steps(steps, "--steps"))
+            if num_samples is not None:
+                D = check_samples(num_samples, "--samples")
+                agents = [dataclasses.replace(a, num_samples=D) for a in agents]
+            if beta is not None:
+                b = check_beta(beta, "--beta")
+                agents = [dataclasses.replace(a, beta=b) for a in agents]
+        except LimitError as e:
+            raise ScenarioError(str(e)) from None
         if prior is not None:
             try:
                 spec = parse_prior_spec(prior)
@@ -201,7 +216,7 @@ class Scenario:
         return dataclasses.replace(self, episode=episode, agents=tuple(agents))
 
 
-_SCENARIO_DIR = "sim_world.scenarios"
+_SCENARIO_DIR = "scenario.shipped"
 
 
 def shipped_scenarios() -> list[str]:
@@ -319,6 +334,13 @@ def _build(source: str, raw: _File) -> Scenario:
             prior = default_prior if a.prior is None else parse_prior_spec(a.prior)
         except PriorSpecError as e:
             raise _fail(source, f"agents[{i}].prior", str(e)) from None
+        if prior.model is not None and not Path(prior.model).is_file():
+            raise _fail(
+                source,
+                f"agents[{i}].prior",
+                f"model file {prior.model!r} not found (relative paths are taken from the "
+                "working directory)",
+            )
         agents.append(
             AgentConfig(
                 id=a.id,

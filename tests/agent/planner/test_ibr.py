@@ -15,8 +15,8 @@ from agent.planner import (
     trajectory_utility,
 )
 from agent.priors import GaussianPrior, UniformPrior
-from sim_world import World, evaluate_trajectory
-from tests.planner.toys import LIMITS, OPEN, WEIGHTS, GoalSeekingPrior, open_problem
+from scenario import World, evaluate_trajectory
+from tests.agent.planner.toys import LIMITS, OPEN, WEIGHTS, GoalSeekingPrior, open_problem
 
 
 def plan_utility(problem, A_bar, prior):

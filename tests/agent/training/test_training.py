@@ -13,7 +13,7 @@ from agent.training.env import EnvConfig, GoalReachEnv
 from agent.training.evaluate import evaluate_policy
 from agent.training.export import export_onnx, flight_actor, standard_metadata, torch_actions
 from agent.training.train import TrainConfig, export_trained, train
-from tests.clis import console
+from tests.support.clis import console
 
 
 def test_environment_follows_the_gymnasium_api_and_the_planner_dynamics():

@@ -3,7 +3,7 @@ import pytest
 
 from agent.planner import best_response, importance_weights
 from agent.priors import GaussianPrior, UniformPrior
-from tests.planner.toys import open_problem
+from tests.agent.planner.toys import open_problem
 
 
 @pytest.mark.parametrize("beta", [0.0, 0.03, 0.1, 1.0, 100.0])

@@ -25,6 +25,7 @@ def open_problem(x0=(1.0, 1.0, 1.0), goal=(5.0, 1.0, 1.0), peers=None, obstacles
 class GoalSeekingPrior(Prior):
     """A real closed-loop prior for tests: fly at ``gain`` times the offset to the goal."""
 
+    kind = "goal-seeking"
     closed_loop = True
 
     def __init__(self, gain: float = 1.0, sigma: float = 0.3):
@@ -35,7 +36,11 @@ class GoalSeekingPrior(Prior):
     def prior_id(self) -> str:
         return f"goal-seeking:gain={self.gain:g}"
 
-    def _base_perturbations(self, rng, D, H):
+    @property
+    def spread_mps(self) -> float:
+        return self.sigma
+
+    def perturbations(self, rng, D, H):
         return rng.normal(0.0, self.sigma, size=(H, 3, D))
 
     def act(self, states, goal):

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from agent.priors import GaussianPrior, PriorSpecError, UniformPrior, build_prior, parse_prior_spec
+from agent.priors import GaussianPrior, PriorSpecError, UniformPrior, load_prior, parse_prior_spec
 
 
 @pytest.mark.parametrize(
@@ -15,7 +15,7 @@ from agent.priors import GaussianPrior, PriorSpecError, UniformPrior, build_prio
     ],
 )
 def test_specs_parse_and_round_trip(text, cls, prior_id):
-    prior = build_prior(text)
+    prior = load_prior(text)
     assert isinstance(prior, cls)
     assert prior.prior_id == prior_id == str(parse_prior_spec(text))
     assert str(parse_prior_spec(prior.prior_id)) == prior_id

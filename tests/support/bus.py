@@ -1,4 +1,5 @@
-"""Real Zenoh sessions on loopback and real subprocesses for the runtime tests."""
+"""Real Zenoh sessions on loopback and real subprocesses for the tests of the processes: a
+router in the test process, and the world and the agents started as real processes."""
 
 import json
 import os
@@ -8,8 +9,6 @@ import sys
 import threading
 import time
 from pathlib import Path
-
-import pytest
 
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, SchemaError, decode
@@ -106,12 +105,3 @@ class Bus:
             except subprocess.TimeoutExpired:
                 p.kill()
         self.router.close()
-
-
-@pytest.fixture
-def bus(tmp_path):
-    b = Bus(tmp_path)
-    try:
-        yield b
-    finally:
-        b.close()

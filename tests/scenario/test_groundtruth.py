@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from agent.planner import Obstacles
-from sim_world import World, evaluate_trajectory
+from scenario import World, evaluate_trajectory
 
 WORLD = World(
     Obstacles(spheres=[[5, 5, 2, 1.0]], boxes=[[0, 0, 0, 1, 1, 1]], bounds=[0, 0, 0, 10, 10, 4]),

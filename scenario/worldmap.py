@@ -1,14 +1,9 @@
-"""The world map on the bus: built from a scenario by the world, read back by the agents."""
+"""The world map on the bus, built from a scenario by the world process."""
 
 from __future__ import annotations
 
-import numpy as np
-
-from agent.planner.dynamics import Limits
-from agent.planner.geometry import Obstacles
-from agent.planner.utility import UtilityWeights
 from bus_schemas.messages import AgentEntry, WorldMap
-from sim_world.scenario import Scenario
+from scenario.files import Scenario
 
 
 def world_map(scenario: Scenario, clock: str) -> WorldMap:
@@ -33,6 +28,7 @@ def world_map(scenario: Scenario, clock: str) -> WorldMap:
         updates_per_round=ep.n_up,
         goal_tolerance_m=ep.goal_tolerance_m,
         clock=clock,
+        seed=ep.seed,
         agents=[
             AgentEntry(
                 id=a.id,
@@ -45,25 +41,4 @@ def world_map(scenario: Scenario, clock: str) -> WorldMap:
             )
             for a in scenario.agents
         ],
-    )
-
-
-def map_obstacles(m: WorldMap) -> Obstacles:
-    return Obstacles(
-        spheres=np.array(m.spheres).reshape(-1, 4),
-        boxes=np.array(m.boxes).reshape(-1, 6),
-        bounds=np.array(m.bounds),
-    )
-
-
-def map_limits(m: WorldMap) -> Limits:
-    return Limits(dt_s=m.dt_s, speed_min_mps=m.speed_min_mps, speed_max_mps=m.speed_max_mps)
-
-
-def map_weights(m: WorldMap) -> UtilityWeights:
-    return UtilityWeights(
-        goal_weight=m.goal_weight,
-        collision_weight=m.collision_weight,
-        safety_radius_m=m.safety_radius_m,
-        separation_m=m.separation_m,
     )

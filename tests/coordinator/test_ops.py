@@ -7,8 +7,8 @@ import time
 import pytest
 
 from agent.priors.informed import default_model_path
-from tests.clis import console
-from tests.runtime.conftest import child_env, free_endpoint
+from tests.support.bus import child_env, free_endpoint
+from tests.support.clis import console
 
 
 def coord(bus, *args, timeout=30):
@@ -67,7 +67,7 @@ def test_status_lists_every_agent_with_its_fields(run):
             "beta",
             "prior",
             "prior_kind",
-            "prior_sigma",
+            "prior_spread_mps",
             "model_sha256",
             "goal",
             "position",
@@ -79,7 +79,7 @@ def test_status_lists_every_agent_with_its_fields(run):
         ):
             assert key in a, key
         assert a["plan_rate_hz"] > 5 and a["plan_age_s"] is not None and a["plan_age_s"] < 1.0
-    assert agents["cf1"]["prior_kind"] == "informed" and agents["cf1"]["prior_sigma"] == 0.5
+    assert agents["cf1"]["prior_kind"] == "informed" and agents["cf1"]["prior_spread_mps"] == 0.5
     assert agents["cf1"]["model_sha256"] and len(agents["cf1"]["model_sha256"]) == 64
     assert agents["cf2"]["prior_kind"] == "uniform" and agents["cf2"]["model_sha256"] is None
     table = coord(run, "status")
@@ -93,7 +93,7 @@ def test_set_prior_swaps_uniform_to_informed_and_back(run, tmp_path):
     assert out.returncode == 0, out.stderr
     assert "cf2: ok: prior uniform:half_width=1,eps=0 -> informed:model=" in out.stdout
     agents, _ = status_json(run)
-    assert agents["cf2"]["prior_kind"] == "informed" and agents["cf2"]["prior_sigma"] == 0.3
+    assert agents["cf2"]["prior_kind"] == "informed" and agents["cf2"]["prior_spread_mps"] == 0.3
     assert (
         agents["cf2"]["model_sha256"]
         == __import__("hashlib").sha256(model.read_bytes()).hexdigest()
@@ -115,7 +115,7 @@ def test_corrupt_and_mismatched_models_are_refused_and_the_old_prior_kept(run, t
     out = coord(run, "set-prior", "cf2", f"informed:model={corrupt}")
     assert out.returncode == 2 and "not a valid ONNX model" in out.stderr  # refused before sending
     # A model the operator's side accepts but the agent refuses: wrong output size.
-    from tests.priors.test_informed import mlp_model
+    from tests.agent.priors.test_informed import mlp_model
 
     wrong = mlp_model(tmp_path / "wrong.onnx", n_out=2)
     from bus_schemas.session import BusConfig, open_session

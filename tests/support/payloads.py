@@ -1,4 +1,5 @@
-"""Garbage payloads for the bus tests: each one a different way of being wrong."""
+"""Payloads for the bus tests: a valid plan, and garbage, each one a different way of being
+wrong."""
 
 import msgspec
 import numpy as np

@@ -6,7 +6,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from agent.planner import best_response
-from agent.priors import PriorSpecError, build_prior, parse_prior_spec
+from agent.priors import PriorSpecError, load_prior, parse_prior_spec
 from agent.priors.informed import (
     InformedPrior,
     PriorLoadError,
@@ -14,7 +14,7 @@ from agent.priors.informed import (
     load_policy_model,
 )
 from agent.priors.layout import OBS_LAYOUT, observation
-from tests.planner.toys import open_problem
+from tests.agent.planner.toys import open_problem
 
 
 def mlp_model(path, *, n_in=9, n_out=3, hidden=8, nan=False, extra_node=False, seed=0):
@@ -69,13 +69,13 @@ def test_shipped_model_loads_with_its_metadata():
     assert pm.metadata["obs_layout"] == OBS_LAYOUT
     assert float(pm.metadata["dt_s"]) == 0.2
     assert pm.mlp is not None, "the shipped model should run on the compiled executor"
-    prior = build_prior("informed")
+    prior = load_prior("informed")
     assert isinstance(prior, InformedPrior) and prior.executor == "compiled"
     assert prior.model_sha256 == pm.sha256 and len(pm.sha256) == 64
 
 
 def test_policy_flies_toward_the_goal():
-    prior = build_prior("informed:sigma=0")
+    prior = load_prior("informed:sigma=0")
     P = np.array([[1.0, 1.0, 1.0], [9.0, 9.0, 3.0]])
     a = prior.act(P, np.array([5.0, 5.0, 2.0]))
     to_goal = np.array([5.0, 5.0, 2.0]) - P
@@ -109,7 +109,7 @@ def test_graphs_of_another_shape_fall_back_to_onnxruntime(tmp_path):
     pm = load_policy_model(path)
     assert pm.mlp is None
     prior = InformedPrior(model=path, executor="auto")
-    assert prior.executor == "onnxruntime" and prior.compiled_mlp is None
+    assert prior.executor == "onnxruntime" and prior.compiled_policy(np.zeros(3)) is None
     problem = open_problem()
     res = best_response(np.zeros((20, 3)), problem, prior, 0.1, 50, np.random.default_rng(0))
     assert np.isfinite(res.utilities).all()
@@ -163,19 +163,22 @@ def test_informed_spec_grammar(tmp_path):
     path = mlp_model(tmp_path / "m.onnx")
     spec = parse_prior_spec(f"informed:model={path},sigma=0.3")
     assert str(spec) == f"informed:model={path},sigma=0.3"
-    prior = spec.build()
+    prior = spec.load()
     assert prior.prior_id == str(spec) and prior.sigma_mps == 0.3
     assert str(parse_prior_spec("informed")) == "informed:sigma=0.5"
-    assert parse_prior_spec({"kind": "informed", "sigma": 0.2}).build().sigma_mps == 0.2
+    assert parse_prior_spec({"kind": "informed", "sigma": 0.2}).load().sigma_mps == 0.2
+    # Parsing builds nothing: a model on another computer parses; loading it is what fails.
+    elsewhere = parse_prior_spec(f"informed:model={tmp_path / 'nope.onnx'}")
+    assert elsewhere.model == str(tmp_path / "nope.onnx")
     with pytest.raises(
-        PriorSpecError, match=r"prior spec 'informed:model=.*nope\.onnx': .*cannot read model file"
+        PriorSpecError, match=r"prior spec 'informed:model=.*nope\.onnx,sigma=0.5': .*cannot read"
     ):
-        parse_prior_spec(f"informed:model={tmp_path / 'nope.onnx'}")
+        elsewhere.load()
     with pytest.raises(PriorSpecError, match="sigma must be >= 0"):
         parse_prior_spec("informed:sigma=-1")
 
 
 def test_exploration_noise_has_the_stated_spread():
-    dA = build_prior("informed:sigma=0.4").perturbations(np.random.default_rng(0), 2000, 20)
+    dA = load_prior("informed:sigma=0.4").perturbations(np.random.default_rng(0), 2000, 20)
     assert dA.shape == (20, 3, 2000) and dA.std() == pytest.approx(0.4, rel=0.02)
-    assert not build_prior("informed:sigma=0").perturbations(np.random.default_rng(0), 10, 5).any()
+    assert not load_prior("informed:sigma=0").perturbations(np.random.default_rng(0), 10, 5).any()

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from sim_world import ScenarioError, World, load_scenario, parse_scenario, shipped_scenarios
+from scenario import ScenarioError, World, load_scenario, parse_scenario, shipped_scenarios
 
 REQUIRED = {
     "train",
@@ -43,7 +43,7 @@ def test_every_required_scenario_ships_and_loads():
         world = World(s.obstacles, s.drone_radius_m)
         assert (world.clearances(s.starts()) > 0).all(), name
         for a in s.agents:
-            a.params()  # every prior builds
+            a.load_params()  # every prior builds
 
 
 def test_team_scenarios_have_five_agents_sharing_one_goal():
@@ -134,7 +134,7 @@ BAD = [
         "bad prior",
         "[planner]\n",
         '[planner]\nprior = "gaussian:sigma=0"\n',
-        "planner.prior: prior spec 'gaussian:sigma=0': GaussianPrior: sigma must be > 0",
+        "planner.prior: prior spec 'gaussian:sigma=0': sigma must be > 0, got 0",
     ),
     (
         "bad order",

@@ -6,7 +6,7 @@ import pytest
 from agent.planner import Limits, Obstacles, UtilityWeights, rollout, trajectory_utility
 from agent.planner.best_response import AgentProblem, sample_utilities
 from agent.priors import GaussianPrior, UniformPrior
-from tests.planner.toys import GoalSeekingPrior
+from tests.agent.planner.toys import GoalSeekingPrior
 
 
 def random_problem(rng, n_spheres=20, n_boxes=4, n_peers=4, H=20):

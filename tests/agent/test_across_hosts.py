@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from bus_schemas.session import BusConfig, open_session
-from tests.runtime.conftest import child_env, free_endpoint
+from tests.support.bus import child_env, free_endpoint
 
 
 def sh(*cmd):

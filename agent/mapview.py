@@ -1,0 +1,34 @@
+"""The planner's view of the world map: the map message turned into the core's types."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.planner.dynamics import Limits
+from agent.planner.geometry import Obstacles
+from agent.planner.utility import UtilityWeights
+from bus_schemas.messages import WorldMap
+
+
+def map_obstacles(m: WorldMap) -> Obstacles:
+    """The spheres, boxes and bounds of ``m``."""
+    return Obstacles(
+        spheres=np.array(m.spheres).reshape(-1, 4),
+        boxes=np.array(m.boxes).reshape(-1, 6),
+        bounds=np.array(m.bounds),
+    )
+
+
+def map_limits(m: WorldMap) -> Limits:
+    """The dynamics' step and speed limits of ``m``."""
+    return Limits(dt_s=m.dt_s, speed_min_mps=m.speed_min_mps, speed_max_mps=m.speed_max_mps)
+
+
+def map_weights(m: WorldMap) -> UtilityWeights:
+    """The reward weights of ``m``."""
+    return UtilityWeights(
+        goal_weight=m.goal_weight,
+        collision_weight=m.collision_weight,
+        safety_radius_m=m.safety_radius_m,
+        separation_m=m.separation_m,
+    )
