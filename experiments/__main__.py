@@ -1,5 +1,5 @@
 import sys
 
-from experiments.runner import main
+from experiments.cli import main
 
 sys.exit(main())

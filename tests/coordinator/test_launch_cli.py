@@ -109,7 +109,10 @@ def test_human_summary_and_plot(tmp_path):
             ["launch", "env1", "--in-process", "--samples", "0"],
             "--samples must be in 1..1000000, got 0",
         ),
-        (["launch", "env1", "--in-process", "--seed", "-2"], "--seed must be in 0..9223372036854775807, got -2"),
+        (
+            ["launch", "env1", "--in-process", "--seed", "-2"],
+            "--seed must be in 0..9223372036854775807, got -2",
+        ),
         (
             ["launch", "env1", "--in-process", "--plot", "no/such/dir/x.png"],
             "--plot: folder 'no/such/dir' does not exist",

@@ -3,7 +3,8 @@ of each of the paper's claims."""
 
 import pytest
 
-from experiments.runner import EXPERIMENTS, RunConfig, run
+from experiments.cli import EXPERIMENTS, run
+from experiments.common import RunConfig
 
 # Claims whose direction our reproduction does not show, with the reason (docs/results.md).
 KNOWN_DIFFERENCES = {
