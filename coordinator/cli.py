@@ -1,12 +1,18 @@
 """`coordinator`: the command line for people.
 
-    coordinator launch SCENARIO --in-process [--json] [--plot out.png] [--seed N]
-                       [--samples D] [--prior SPEC] [--order sequential|simultaneous]
+    coordinator launch SCENARIO [--in-process] [--lockstep] [--json] [--plot out.png]
+                       [--record run.mcap] [--seed N] [--samples D] [--prior SPEC]
+                       [--order sequential|simultaneous] [--beta B] [--steps T]
+    coordinator bus                                  # the embedded router, for runs by hand
+    coordinator status | watch                       # the team on the bus
+    coordinator set-prior | set-beta | set-goal AGENT ...
+    coordinator pause | resume | land | estop AGENT|--all
+    coordinator record FILE | plot FILE
     coordinator scenarios
 
 SCENARIO is a shipped scenario's name (``coordinator scenarios`` lists them) or a TOML file.
-Exit codes: 0 the run completed (whatever its outcome; read ``success``), 2 bad input,
-130 interrupted (Ctrl-C).
+Exit codes of `launch`: 0 the run completed (whatever its outcome; read ``success``), 2 bad
+input, 130 interrupted (Ctrl-C). The operator commands' codes are in `coordinator.opscli`.
 """
 
 from __future__ import annotations
@@ -231,7 +237,9 @@ def _build_parser() -> argparse.ArgumentParser:
         c.add_argument(
             "--all",
             action="store_true",
-            help="every agent" + (" and the world" if name == "estop" else ""),
+            help="every agent"
+            + (", every Crazyflie and the world" if name == "estop" else "")
+            + (" and every Crazyflie" if name == "land" else ""),
         )
         if name == "set-prior":
             c.add_argument(

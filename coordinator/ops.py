@@ -246,36 +246,56 @@ def set_prior_command(target: str, spec_text: str) -> Command:
     )
 
 
-def send_command(
-    session, cmd: Command, *, timeout_s: float = 3.0, world_too: bool = False
-) -> list[CommandAck]:
+def command_keys(cmd: Command) -> list[str]:
+    """Where a command goes, in the order it is sent.
+
+    ``estop`` and ``land`` go to the Crazyflie bridge first (it cuts or lands the motors of
+    the target, one drone or all), then to the agents; an ``estop`` of everyone also ends the
+    world's episode. The other commands go to the agents only.
+    """
+    agents = keys.ALL_AGENT_CMDS if cmd.target == "*" else keys.agent_cmd(cmd.target)
+    if cmd.kind == "estop":
+        return [keys.DEPLOY_CMD, agents] + ([keys.WORLD_CMD] if cmd.target == "*" else [])
+    if cmd.kind == "land":
+        return [keys.DEPLOY_CMD, agents]
+    return [agents]
+
+
+def send_command(session, cmd: Command, *, timeout_s: float = 3.0) -> list[CommandAck]:
     """Send ``cmd`` to its target (an agent id, or ``*`` for all) and return the acks.
 
-    E-stop goes at Zenoh's highest priority. Raises `OpError` when the agent is unknown or lost,
-    or when nobody answers within ``timeout_s``.
+    Every destination of `command_keys` is queried at once, before any reply is awaited, so the
+    bridge's e-stop does not wait for the agents' answers. An e-stop goes at Zenoh's highest
+    priority. Raises `OpError` when nobody answers within ``timeout_s``, and, for commands other
+    than ``estop`` and ``land`` (which must reach a drone whose agent died), when the agent is
+    unknown or lost.
     """
     import zenoh
 
-    if cmd.target != "*" and cmd.target not in _alive_ids(session, 0.5):
+    safety = cmd.kind in ("estop", "land")
+    if not safety and cmd.target != "*" and cmd.target not in _alive_ids(session, 0.5):
         raise OpError(
             f"agent {cmd.target!r} is unknown or lost: it holds no liveliness token on the bus"
         )
     priority = zenoh.Priority.REAL_TIME if cmd.kind == "estop" else zenoh.Priority.INTERACTIVE_HIGH
     payload = encode(cmd)
-    targets = [keys.ALL_AGENT_CMDS if cmd.target == "*" else keys.agent_cmd(cmd.target)]
-    if world_too:
-        targets += [keys.WORLD_CMD, keys.DEPLOY_CMD]  # no bridge running: no reply, no harm
-    acks: list[CommandAck] = []
-    for key in targets:
-        replies = session.get(
+    pending = [
+        (
             key,
-            payload=payload,
-            timeout=timeout_s,
-            priority=priority,
-            express=True,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            target=zenoh.QueryTarget.ALL,
+            session.get(
+                key,
+                payload=payload,
+                timeout=timeout_s,
+                priority=priority,
+                express=True,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                target=zenoh.QueryTarget.ALL,
+            ),
         )
+        for key in command_keys(cmd)
+    ]
+    acks: list[CommandAck] = []
+    for key, replies in pending:
         for reply in replies:
             if reply.ok is None:
                 continue

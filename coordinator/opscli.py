@@ -105,9 +105,7 @@ def _command(session, args: argparse.Namespace) -> int:
         cmd = build_command("set-goal", target, goal=tuple(args.goal))
     else:
         cmd = build_command(args.command, target)
-    acks = send_command(
-        session, cmd, timeout_s=args.timeout_s, world_too=args.command == "estop" and args.all
-    )
+    acks = send_command(session, cmd, timeout_s=args.timeout_s)
     failed = False
     for ack in sorted(acks, key=lambda a: a.agent_id):
         mark = "ok" if ack.ok else "REFUSED"

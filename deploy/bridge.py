@@ -2,9 +2,15 @@
 
 `DroneLink` wraps the cflib objects one drone needs (high-level commander, commander,
 supervisor, extpos, param); `connect_fleet` opens every enabled drone in parallel through an
-injected factory (the real one uses cflib's `SyncCrazyflie`; tests pass autospec'd objects), and
-`Bridge` runs the flight: take off with the high-level commander, stream position setpoints
+injected factory (the real one uses cflib's `SyncCrazyflie`; unit tests pass autospec'd objects),
+and `Bridge` runs the flight: take off with the high-level commander, stream position setpoints
 interpolated from each drone's latest plan, and land, hover or stop as `deploy.safety` decides.
+
+Failing safe: each drone's control step is its own failure domain. An exception in one drone's
+step lands that drone (or, if landing raises too, stops its motors) and the others fly on. The
+bridge is a context manager: leaving it for any reason (an exception, a signal, the end) lands
+every drone still in the air, keeps feeding the firmware's watchdog until they are down, and
+only then closes the links (closing a link cuts the motors).
 
 Units, as cflib has them: the high-level commander's yaw is in radians, the low-level
 setpoints' yaw in degrees (all zero here); positions are world-frame metres.
@@ -189,18 +195,45 @@ class _Drone:
     action: str = "-"
     reason: str = ""
     hover_at: np.ndarray | None = None
+    estop: bool = False  # an e-stop was commanded for this drone
+    took_off: bool = False
+    setpoints: int = 0
+    flying_s: float = 0.0  # time spent streaming setpoints, for the rate
+    last_step: float | None = None
+    max_tracking_error_m: float = 0.0
+    error: str = ""
+
+
+FLYING = ("takeoff", "flying", "landing")
+DONE = ("landed", "stopped")
 
 
 class Bridge:
-    """Flies the linked drones from their plans; every method takes the clock reading ``now``."""
+    """Flies the linked drones from their plans; every method takes the clock reading ``now``.
+
+    Thread-safe: poses, plans, liveliness and commands arrive on Zenoh's threads; `step` runs on
+    the flight loop. Use it as a context manager (see the module docstring).
+    """
 
     def __init__(
-        self, fleet: Fleet, links: dict[str, DroneLink], bounds: tuple[float, ...]
+        self,
+        fleet: Fleet,
+        links: dict[str, DroneLink],
+        bounds: tuple[float, ...],
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.fleet, self.bounds, self.safety = fleet, bounds, fleet.safety
-        self.drones = {k: _Drone(link=v) for k, v in links.items()}
-        self.estop_requested = False
-        self.lock = threading.Lock()
+        # In the fleet file's order, whatever order the links opened in.
+        self.drones = {d.id: _Drone(link=links[d.id]) for d in fleet.drones if d.id in links}
+        self.clock = clock
+        self.lock = threading.RLock()
+        self.world_done = ""  # the world's end reason, once it has ended
+
+    def __enter__(self) -> Bridge:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # --- inputs ------------------------------------------------------------------------------
     def on_pose(self, drone: str, p: np.ndarray, now: float) -> None:
@@ -209,13 +242,17 @@ class Bridge:
             return
         with self.lock:
             d.position, d.last_pose = np.asarray(p, dtype=np.float64), now
-        d.link.extpos(d.position)  # the drone's estimator fuses the motion capture pose
+            if d.phase in DONE:
+                return
+        self._guarded(drone, d, lambda: d.link.extpos(d.position), now)
 
     def on_plan(self, drone: str, positions: np.ndarray, dt_s: float, now: float) -> None:
         d = self.drones.get(drone)
-        if d is None or d.position is None:
+        if d is None:
             return
         with self.lock:
+            if d.position is None:
+                return
             d.plan = np.vstack([d.position, positions])
             d.plan_dt, d.plan_t = dt_s, now
 
@@ -226,8 +263,34 @@ class Bridge:
                 d.alive = alive
                 d.lost_since = None if alive else now
 
-    def on_estop(self) -> None:
-        self.estop_requested = True
+    def on_estop(self, target: str = "*") -> list[str]:
+        """Cut the motors of ``target`` (a drone id, or ``*`` for all) at once, from the calling
+        thread: the e-stop does not wait for the next control step. Returns the drones hit."""
+        hit = [k for k in self.drones if target in ("*", k)]
+        for k in hit:
+            d = self.drones[k]
+            with self.lock:
+                d.estop = True
+                if d.phase in DONE:
+                    continue
+            self._estop(k, d, "emergency stop commanded")
+        return hit
+
+    def on_land(self, target: str = "*") -> list[str]:
+        """Land ``target`` (a drone id, or ``*``). Returns the drones that were flying."""
+        now = self.clock()
+        hit = []
+        for k, d in self.drones.items():
+            if target in ("*", k) and d.phase in ("takeoff", "flying"):
+                self._land(k, d, now, "landing commanded")
+                hit.append(k)
+        return hit
+
+    def on_world_done(self, reason: str) -> None:
+        """The world ended its episode: every drone lands."""
+        if not self.world_done:
+            log.warning("the world ended (%s): landing every drone", reason)
+        self.world_done = reason or "ended"
 
     def on_telemetry(self, drone: str, data: dict) -> None:
         d = self.drones.get(drone)
@@ -257,19 +320,50 @@ class Bridge:
                 for k, d in self.drones.items()
             ]
 
+    def summary(self) -> dict[str, dict]:
+        """Per drone: whether it took off and landed, its final phase and why, the setpoint rate
+        while streaming [Hz] and the largest distance between setpoint and pose [m]."""
+        with self.lock:
+            return {
+                k: {
+                    "took_off": d.took_off,
+                    "landed": d.phase == "landed",
+                    "final_phase": d.phase,
+                    "reason": d.reason,
+                    "setpoint_rate_hz": round(d.setpoints / d.flying_s, 2) if d.flying_s else 0.0,
+                    "max_tracking_error_m": round(d.max_tracking_error_m, 4),
+                    "error": d.error,
+                }
+                for k, d in self.drones.items()
+            }
+
     # --- flight --------------------------------------------------------------------------------
     def missing_inputs(self) -> list[str]:
         """Drones without a pose or a plan yet: taking off without them would land at once."""
         with self.lock:
             return [k for k, d in self.drones.items() if d.position is None or d.plan is None]
 
+    def all_done(self) -> bool:
+        """True once every drone has landed or stopped (or never took off)."""
+        with self.lock:
+            return all(d.phase in (*DONE, "ground") for d in self.drones.values())
+
     def takeoff(self, now: float) -> None:
-        for d in self.drones.values():
-            d.link.start_telemetry(self.on_telemetry)
-            d.link.apply_params()
-            d.link.arm(True)
-            d.link.takeoff(self.safety.takeoff_height_m, self.safety.takeoff_duration_s)
-            d.phase, d.phase_since = "takeoff", now
+        """Start telemetry, set the parameters, arm and take off every drone (non-blocking).
+
+        A drone whose take-off raises is stopped and stays on the ground; the others go.
+        """
+        for k, d in self.drones.items():
+
+            def go(d: _Drone = d) -> None:
+                d.link.start_telemetry(self.on_telemetry)
+                d.link.apply_params()
+                d.link.arm(True)
+                d.link.takeoff(self.safety.takeoff_height_m, self.safety.takeoff_duration_s)
+
+            if self._guarded(k, d, go, now):
+                with self.lock:
+                    d.phase, d.phase_since, d.took_off = "takeoff", now, True
 
     def _target(self, d: _Drone, now: float) -> np.ndarray:
         s = (now - d.plan_t) / d.plan_dt  # plan steps since it arrived, interpolated
@@ -278,13 +372,25 @@ class Bridge:
         return d.plan[k] + f * (d.plan[k + 1] - d.plan[k])
 
     def step(self, now: float) -> dict[str, tuple[Action, str]]:
-        """One control step for every drone: decide, then command. Returns the decisions."""
+        """One control step for every drone: decide, then command. Returns the decisions.
+
+        Each drone is its own failure domain: an exception lands that drone (`_fail_safe`).
+        """
         out = {}
-        with self.lock:
-            items = list(self.drones.items())
-        for name, d in items:
-            if d.phase in ("landed", "stopped", "ground"):
+        for name, d in list(self.drones.items()):
+            if d.phase in (*DONE, "ground"):
                 continue
+            try:
+                decision = self._step_one(name, d, now)
+            except Exception as e:  # any error in one drone's step: that drone lands
+                self._fail_safe(name, d, now, e)
+                continue
+            if decision is not None:
+                out[name] = decision
+        return out
+
+    def _step_one(self, name: str, d: _Drone, now: float) -> tuple[Action, str] | None:
+        with self.lock:  # one consistent reading of what the callbacks wrote
             view = DroneView(
                 position=None if d.position is None else tuple(d.position.tolist()),
                 last_pose_s=d.last_pose,
@@ -294,54 +400,146 @@ class Bridge:
                 battery_v=d.battery_v,
                 battery_critical_v=d.link.cfg.battery_critical_v,
             )
-            action, why = decide(view, now, self.bounds, self.safety, estop=self.estop_requested)
-            if d.phase == "takeoff":
-                if action >= Action.LAND:
-                    pass  # fall through: a take-off in trouble lands or stops
-                elif now - d.phase_since < self.safety.takeoff_duration_s:
-                    out[name] = (Action.HOVER, "taking off")
-                    continue
-                else:
-                    d.phase, d.phase_since = "flying", now
-            out[name] = (action, why)
-            d.action, d.reason = action.name.lower(), why
-            if action == Action.ESTOP:
-                d.link.estop()
-                d.phase = "stopped"
-                log.error("%s: emergency stop: %s", name, why)
-            elif action == Action.LAND:
-                if d.phase != "landing":
-                    d.link.land(self.safety.land_duration_s)
-                    d.phase, d.phase_since = "landing", now
-                    log.warning("%s: landing: %s", name, why)
-                elif now - d.phase_since >= self.safety.land_duration_s:
-                    d.link.arm(False)
+            estop = d.estop
+            target = self._target(d, now) if d.plan is not None else None
+            position = None if d.position is None else d.position.copy()
+        action, why = decide(view, now, self.bounds, self.safety, estop=estop)
+        if self.world_done and action < Action.LAND:
+            action, why = Action.LAND, f"the world ended ({self.world_done})"
+        if action == Action.ESTOP:
+            self._estop(name, d, why)
+            return action, why
+        if d.phase == "landing":  # one way: nothing but an e-stop interrupts a landing
+            if now - d.phase_since >= self.safety.land_duration_s:
+                d.link.arm(False)
+                with self.lock:
                     d.phase = "landed"
-            elif action == Action.HOVER:
-                if d.hover_at is None:
-                    d.hover_at = d.position.copy() if d.position is not None else None
-                    log.warning("%s: hovering: %s", name, why)
-                if d.hover_at is not None:
-                    d.link.setpoint(d.hover_at)
+                log.info("%s: landed", name)
             else:
-                d.hover_at = None
-                d.link.setpoint(self._target(d, now))
-            if d.phase not in ("stopped", "landed"):
                 d.link.keepalive()
-        return out
+            return Action.LAND, d.reason
+        if d.phase == "takeoff":
+            if action >= Action.LAND:
+                pass  # fall through: a take-off in trouble lands
+            elif now - d.phase_since < self.safety.takeoff_duration_s:
+                d.link.keepalive()
+                return Action.HOVER, "taking off"
+            else:
+                with self.lock:
+                    d.phase, d.phase_since = "flying", now
+        d.action, d.reason = action.name.lower(), why
+        if action == Action.LAND:
+            self._land(name, d, now, why)
+        elif action == Action.HOVER:
+            if d.hover_at is None and position is not None:
+                d.hover_at = position
+                log.warning("%s: hovering: %s", name, why)
+            if d.hover_at is not None:
+                self._setpoint(d, d.hover_at, position, now)
+        else:
+            d.hover_at = None
+            self._setpoint(d, target, position, now)
+        d.link.keepalive()
+        return action, why
+
+    def _setpoint(
+        self, d: _Drone, target: np.ndarray, position: np.ndarray | None, now: float
+    ) -> None:
+        d.link.setpoint(target)
+        d.setpoints += 1
+        if d.last_step is not None:
+            d.flying_s += min(now - d.last_step, 1.0)
+        d.last_step = now
+        if position is not None:
+            d.max_tracking_error_m = max(
+                d.max_tracking_error_m, float(np.linalg.norm(target - position))
+            )
+
+    def _land(self, name: str, d: _Drone, now: float, why: str) -> None:
+        d.link.land(self.safety.land_duration_s)
+        with self.lock:
+            d.phase, d.phase_since = "landing", now
+            d.action, d.reason = "land", why
+        d.last_step = None
+        log.warning("%s: landing: %s", name, why)
+
+    def _estop(self, name: str, d: _Drone, why: str) -> None:
+        try:
+            d.link.estop()
+        finally:
+            with self.lock:
+                d.phase, d.action, d.reason = "stopped", "estop", why
+            log.error("%s: emergency stop: %s", name, why)
+
+    def _guarded(self, name: str, d: _Drone, call: Callable[[], None], now: float) -> bool:
+        """Run one drone's link call; on an exception that drone fails safe. True if it ran."""
+        try:
+            call()
+        except Exception as e:  # one drone's link error never reaches the others
+            self._fail_safe(name, d, now, e)
+            return False
+        return True
+
+    def _fail_safe(self, name: str, d: _Drone, now: float, error: BaseException) -> None:
+        """The answer to any error in one drone's control: land it; if landing fails too (or it
+        is still on the ground), stop its motors."""
+        log.error("%s: control failed (%s: %s): failing safe", name, type(error).__name__, error)
+        with self.lock:
+            d.error = f"{type(error).__name__}: {error}"[:300]
+            phase = d.phase
+        if phase in DONE:
+            return
+        if phase in ("takeoff", "flying"):
+            try:
+                self._land(name, d, now, f"control error: {d.error}")
+                return
+            except Exception as e2:
+                log.error("%s: landing failed too (%s): emergency stop", name, e2)
+        if phase == "landing":
+            return  # the high-level commander is already landing it
+        try:
+            self._estop(name, d, f"control error: {d.error}")
+        except Exception as e3:
+            log.critical("%s: emergency stop failed (%s): the firmware watchdog is left", name, e3)
 
     def land_all(self, now: float) -> None:
-        for d in self.drones.values():
+        for k, d in self.drones.items():
             if d.phase in ("takeoff", "flying"):
-                d.link.land(self.safety.land_duration_s)
-                d.phase, d.phase_since = "landing", now
+                self._guarded(k, d, lambda k=k, d=d: self._land(k, d, now, "landing all"), now)
 
-    def run(self, stop: threading.Event, clock: Callable[[], float] = time.monotonic) -> None:
-        """Step at ``setpoint_rate_hz`` until ``stop``, then land whoever still flies."""
+    def run(self, stop: threading.Event) -> None:
+        """Step at ``setpoint_rate_hz`` until ``stop`` or until every drone is down, then land
+        whoever still flies and step on until they are down."""
         period = 1.0 / self.safety.setpoint_rate_hz
-        t_next = clock()
-        while not stop.is_set():
-            self.step(clock())
+        t_next = self.clock()
+        while not stop.is_set() and not self.all_done():
+            self.step(self.clock())
             t_next += period
-            stop.wait(max(0.0, t_next - clock()))
-        self.land_all(clock())
+            stop.wait(max(0.0, t_next - self.clock()))
+        self.finish()
+
+    def finish(self, timeout_s: float | None = None) -> None:
+        """Land every drone still in the air and keep stepping (watchdog keep-alives, landing
+        phases) until all are down or ``timeout_s`` (default: the land duration plus 2 s)."""
+        now = self.clock()
+        self.land_all(now)
+        t_end = now + (self.safety.land_duration_s + 2.0 if timeout_s is None else timeout_s)
+        period = 1.0 / self.safety.setpoint_rate_hz
+        while not self.all_done() and self.clock() < t_end:
+            self.step(self.clock())
+            time.sleep(period)
+        for k, d in self.drones.items():
+            if d.phase == "landing":  # out of time: it is on the high-level commander's landing
+                log.warning("%s: still landing when the bridge closes", k)
+
+    def close(self) -> None:
+        """Land every drone still flying, then close every link (see the module docstring)."""
+        try:
+            if any(d.phase in FLYING for d in self.drones.values()):
+                self.finish()
+        finally:
+            for k, d in self.drones.items():
+                try:
+                    d.link.close()
+                except Exception as e:  # a link that will not close: log it, close the rest
+                    log.error("%s: closing the link failed: %s", k, e)

@@ -1,28 +1,43 @@
 """`deploy`: bind agents to Crazyflies.
 
     deploy check fleet.toml                 # validate, show the plan, try each link briefly
-    deploy fly fleet.toml --scenario S      # fly the enabled drones from their agents' plans
+    deploy fly fleet.toml                   # fly the enabled drones from their agents' plans
 
-`fly` takes the drones' poses from the world state on the bus (a `sim-world` relaying motion
-capture, or simulating), forwards each pose to its drone as an external position, streams
-setpoints from the plans, and answers e-stops on ``ibr/deploy/cmd`` (which `coordinator estop
---all` reaches). `--allow-partial` flies without drones that fail to connect; without it a
-failure aborts and closes every opened link. Exit codes: 0 done, 1 a link or the bus failed,
-2 bad input.
+`fly` waits for the world (``--map-timeout-s``, saying what it waits for), takes the drones'
+poses from the world state on the bus (a `sim-world` relaying motion capture, or simulating),
+forwards each pose to its drone as an external position, streams setpoints from the plans, and
+answers ``estop`` and ``land`` for one drone or all on ``ibr/deploy/cmd`` (where `coordinator
+estop` sends first). It ends by itself once every drone has landed or stopped (the world's end
+lands them all), prints a per-drone summary (``--summary FILE``: the same as JSON), and on any
+error or signal lands every drone before it closes the links. `--allow-partial` flies without
+drones that fail to connect; without it a failure aborts and closes every opened link. Exit
+codes: 0 the flight ran (read the summary), 1 the world, a link or the bus failed, 2 bad input.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from bus_schemas import keys
+from bus_schemas.messages import (
+    Command,
+    CommandAck,
+    DeployStatus,
+    DroneTelemetry,
+    SchemaError,
+    WorldState,
+    decode,
+    encode,
+)
 from bus_schemas.process import (
     BadMessages,
     WorldMapUnavailableError,
@@ -38,6 +53,7 @@ from deploy.fleet import Fleet, FleetError, load_fleet
 
 log = logging.getLogger("deploy")
 START_WAIT_S = 15.0  # for every drone's first pose and plan before take-off
+MAP_WAIT_S = 60.0  # for the world, which a team started together may bring up after us
 
 
 def check(fleet: Fleet, timeout_s: float) -> int:
@@ -71,104 +87,173 @@ def check(fleet: Fleet, timeout_s: float) -> int:
     return 1 if failed else 0
 
 
+class _FlightBus:
+    """The bridge's side of the bus: poses, plans and liveliness in, commands answered, the
+    deploy status out. Every callback is guarded: a bad message is counted, an error logged, and
+    Zenoh's threads never see an exception."""
+
+    def __init__(self, session, bridge: Bridge, horizon: int, bad: BadMessages) -> None:
+        import zenoh
+
+        self.bridge, self.horizon, self.bad = bridge, horizon, bad
+        self._subs = [
+            session.declare_subscriber(keys.WORLD_STATE, self._guard(self.on_state)),
+            session.declare_subscriber(keys.ALL_PLANS, self._guard(self.on_plan)),
+            session.liveliness().declare_subscriber(
+                keys.ALL_ALIVE, self._guard(self.on_alive), history=True
+            ),
+            session.declare_queryable(keys.DEPLOY_CMD, self._guard(self.on_cmd)),
+        ]
+        self.status_pub = session.declare_publisher(
+            keys.DEPLOY_STATUS, congestion_control=zenoh.CongestionControl.DROP
+        )
+        self.token = session.liveliness().declare_token(keys.DEPLOY_ALIVE)
+        self._done = threading.Event()
+        self._status = threading.Thread(target=self._publish_status, name="deploy-status")
+        self._status.start()
+
+    def _guard(self, fn):
+        def call(arg) -> None:
+            try:
+                fn(arg)
+            except Exception:  # a handler's bug must not take Zenoh's thread with it
+                log.exception("deploy: %s failed; the message is dropped", fn.__name__)
+
+        return call
+
+    def on_state(self, sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
+        except SchemaError as e:
+            self.bad.add(e.kind, "world", str(e))
+            return
+        now = time.monotonic()
+        for dr in st.drones:
+            if dr.tracked:  # a lost track is no pose: the safety supervisor lands the drone
+                self.bridge.on_pose(dr.id, np.array(dr.position), now)
+        if st.done:
+            self.bridge.on_world_done(st.reason)
+
+    def on_plan(self, sample) -> None:
+        plan = plan_from_sample(sample, self.horizon, self.bad)
+        if plan is not None:
+            self.bridge.on_plan(
+                plan.agent_id,
+                plan.positions.to_numpy("positions", (self.horizon, 3)),
+                plan.dt_s,
+                time.monotonic(),
+            )
+
+    def on_alive(self, sample) -> None:
+        change = liveliness_change(sample)
+        if change is not None:
+            self.bridge.on_alive(change[0], change[1], time.monotonic())
+
+    def on_cmd(self, query) -> None:
+        answer_command(query, keys.DEPLOY_CMD, "deploy", self.bad, self.command)
+
+    def command(self, cmd: Command) -> CommandAck:
+        if cmd.kind == "estop":
+            hit = self.bridge.on_estop(cmd.target)
+            what = "motors off"
+        elif cmd.kind == "land":
+            hit = self.bridge.on_land(cmd.target)
+            what = "landing"
+        else:
+            return CommandAck(
+                cmd_id=cmd.cmd_id,
+                agent_id="deploy",
+                ok=False,
+                message=f"deploy takes estop and land, not {cmd.kind}",
+            )
+        message = f"{what}: {', '.join(hit)}" if hit else f"no drone {cmd.target!r} is flying"
+        return CommandAck(cmd_id=cmd.cmd_id, agent_id="deploy", ok=True, message=message)
+
+    def _publish_status(self) -> None:
+        while not self._done.wait(0.5):
+            drones = [DroneTelemetry(**d) for d in self.bridge.status()]
+            self.status_pub.put(encode(DeployStatus(stamp_ns=time.time_ns(), drones=drones)))
+
+    def close(self) -> None:
+        """Stop publishing and give up the token (before the session closes)."""
+        self._done.set()
+        self._status.join(timeout=2.0)
+        self.token.undeclare()
+
+
+def format_flight(summary: dict[str, dict]) -> str:
+    """The per-drone flight summary as a table for people."""
+    lines = [
+        f"{'drone':<8} {'took off':>8} {'final':<8} {'rate':>7} {'max err':>8}  reason",
+    ]
+    for k, f in summary.items():
+        lines.append(
+            f"{k:<8} {'yes' if f['took_off'] else 'no':>8} {f['final_phase']:<8} "
+            f"{f['setpoint_rate_hz']:>5.1f}Hz {f['max_tracking_error_m']:>7.2f}m  "
+            f"{f['error'] or f['reason']}"
+        )
+    return "\n".join(lines)
+
+
 def fly(
     fleet: Fleet,
     bus,
     allow_partial: bool,
     stop: threading.Event,
     factory: LinkFactory = cflib_factory,
+    *,
+    map_timeout_s: float = MAP_WAIT_S,
+    summary_path: Path | None = None,
 ) -> int:
-    """Connect, take off, fly from the plans until ``stop``, land, close the links."""
-    links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
+    """Wait for the world, connect, take off, fly from the plans until every drone is down (or
+    ``stop``), land, close the links; print the per-drone summary.
+
+    Returns:
+        0 when the flight ran (read the summary for each drone), 1 when the world never came,
+        the links failed, or the drones never got a pose and a plan to take off with.
+    """
     bad = BadMessages(log)
     with open_session(bus) as session:
         try:
-            world = fetch_world_map(session, timeout_s=5.0, bad=bad, log=log, who="deploy")
+            world = fetch_world_map(
+                session, timeout_s=map_timeout_s, stop=stop, bad=bad, log=log, who="deploy"
+            )
         except WorldMapUnavailableError as e:
-            for link in links.values():
-                link.close()
+            if stop.is_set():
+                return 0
             print(f"deploy: error: {e}", file=sys.stderr)
             return 1
-        bridge = Bridge(fleet, links, world.bounds)
-
-        def on_state(sample) -> None:
-            from bus_schemas.messages import SchemaError, WorldState, decode
-
+        links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
+        with Bridge(fleet, links, world.bounds) as bridge:  # lands, then closes, on any exit
+            flight_bus = _FlightBus(session, bridge, world.horizon_steps, bad)
             try:
-                st = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
-            except SchemaError as e:
-                bad.add(e.kind, "world", str(e))
-                return
-            now = time.monotonic()
-            for dr in st.drones:
-                if dr.tracked:  # a lost track is no pose: the safety supervisor lands the drone
-                    bridge.on_pose(dr.id, np.array(dr.position), now)
+                code = _flight(bridge, stop)
+            finally:
+                bridge.finish()
+                flight_bus.close()
+        summary = bridge.summary()
+    print(format_flight(summary))
+    if summary_path is not None:
+        summary_path.write_text(json.dumps({"drones": summary, "bad_messages": bad.snapshot()}))
+    return code
 
-        def on_plan(sample) -> None:
-            plan = plan_from_sample(sample, world.horizon_steps, bad)
-            if plan is not None:
-                bridge.on_plan(
-                    plan.agent_id,
-                    plan.positions.to_numpy("positions", (world.horizon_steps, 3)),
-                    plan.dt_s,
-                    time.monotonic(),
-                )
 
-        def on_alive(sample) -> None:
-            change = liveliness_change(sample)
-            if change is not None:
-                bridge.on_alive(change[0], change[1], time.monotonic())
-
-        def deploy_command(cmd):
-            from bus_schemas.messages import CommandAck
-
-            if cmd.kind == "estop":
-                bridge.on_estop()
-            elif cmd.kind == "land":
-                bridge.land_all(time.monotonic())
-            else:
-                return CommandAck(
-                    cmd_id=cmd.cmd_id,
-                    agent_id="deploy",
-                    ok=False,
-                    message=f"deploy takes estop and land, not {cmd.kind}",
-                )
-            return CommandAck(cmd_id=cmd.cmd_id, agent_id="deploy", ok=True, message="done")
-
-        def on_cmd(query) -> None:
-            answer_command(query, keys.DEPLOY_CMD, "deploy", bad, deploy_command)
-
-        session.declare_subscriber(keys.WORLD_STATE, on_state)
-        session.declare_subscriber(keys.ALL_PLANS, on_plan)
-        session.liveliness().declare_subscriber(keys.ALL_ALIVE, on_alive, history=True)
-        session.declare_queryable(keys.DEPLOY_CMD, on_cmd)
-        status_pub = session.declare_publisher(keys.DEPLOY_STATUS)
-        token = session.liveliness().declare_token(keys.DEPLOY_ALIVE)  # tells status to wait for us
-
-        def publish_status() -> None:
-            from bus_schemas.messages import DeployStatus, DroneTelemetry, encode
-
-            while not stop.wait(0.5):
-                drones = [DroneTelemetry(**d) for d in bridge.status()]
-                status_pub.put(encode(DeployStatus(stamp_ns=time.time_ns(), drones=drones)))
-
-        threading.Thread(target=publish_status, name="deploy-status", daemon=True).start()
-        t_end = time.monotonic() + START_WAIT_S
-        while bridge.missing_inputs() and time.monotonic() < t_end and not stop.is_set():
-            stop.wait(0.05)
-        missing = bridge.missing_inputs()
-        if missing:
-            log.error("no pose or plan for %s after %.0f s: not taking off", missing, START_WAIT_S)
-            for link in links.values():
-                link.close()
-            token.undeclare()
-            return 1
-        bridge.takeoff(time.monotonic())
-        bridge.run(stop)
-        token.undeclare()
-        time.sleep(fleet.safety.land_duration_s)
-        for link in links.values():
-            link.close()
+def _flight(bridge: Bridge, stop: threading.Event) -> int:
+    t_end = time.monotonic() + START_WAIT_S
+    t_note = time.monotonic() + 5.0
+    while bridge.missing_inputs() and time.monotonic() < t_end and not stop.is_set():
+        if time.monotonic() >= t_note:
+            log.warning("waiting for a pose and a plan for %s", ", ".join(bridge.missing_inputs()))
+            t_note += 5.0
+        stop.wait(0.05)
+    if stop.is_set():
+        return 0
+    missing = bridge.missing_inputs()
+    if missing:
+        log.error("no pose or plan for %s after %.0f s: not taking off", missing, START_WAIT_S)
+        return 1
+    bridge.takeoff(time.monotonic())
+    bridge.run(stop)
     return 0
 
 
@@ -186,6 +271,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument(
         "--allow-partial", action="store_true", help="fly without drones that fail to connect"
     )
+    f.add_argument(
+        "--map-timeout-s",
+        type=float,
+        default=MAP_WAIT_S,
+        help="wait this long for the world (started before or after deploy)",
+    )
+    f.add_argument("--summary", type=Path, metavar="JSON", help="write the flight summary here")
+    f.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(f)
     args = p.parse_args(argv)
     logging.basicConfig(
@@ -196,13 +289,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         fleet = load_fleet(args.fleet)
         if args.command == "check":
             return check(fleet, args.timeout_s)
+        if args.summary is not None and not args.summary.parent.is_dir():
+            raise FleetError(f"--summary: folder {str(args.summary.parent)!r} does not exist")
+        if args.verbose:
+            logging.getLogger().setLevel(logging.INFO)
         with stop_on_signals() as stop:
-            return fly(fleet, bus_from_args(args), args.allow_partial, stop)
+            return fly(
+                fleet,
+                bus_from_args(args),
+                args.allow_partial,
+                stop,
+                map_timeout_s=args.map_timeout_s,
+                summary_path=args.summary,
+            )
     except (FleetError, BusConfigError) as e:
         print(f"deploy: error: {e}", file=sys.stderr)
         return 2
     except LinkError as e:
         print(f"deploy: error: {e}", file=sys.stderr)
+        return 1
+    except Exception as e:  # every drone has landed (or stopped) before this is reached
+        log.exception("deploy: unexpected error")
+        print(f"deploy: error: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
 
 

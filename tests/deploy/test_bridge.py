@@ -70,9 +70,8 @@ def test_setpoints_follow_the_plan_interpolated():
 
 
 def test_streaming_runs_at_the_configured_rate():
-    b, made = flying_bridge(2, setpoint_rate_hz=30.0, takeoff_duration_s=0.01)
+    b, made = flying_bridge(2, setpoint_rate_hz=30.0, takeoff_duration_s=0.01, land_duration_s=0.3)
     stop = threading.Event()
-    t0 = time.monotonic()
 
     def feed():
         while not stop.is_set():
@@ -84,12 +83,14 @@ def test_streaming_runs_at_the_configured_rate():
 
     threading.Thread(target=feed, daemon=True).start()
     threading.Timer(1.0, stop.set).start()
-    b.run(stop)
-    elapsed = time.monotonic() - t0
+    b.run(stop)  # streams until stop, then lands both and steps on until they are down
+    streamed = 1.0  # seconds until stop
     for name in ("cf1", "cf2"):
-        rate = made[name][0].commander.send_position_setpoint.call_count / elapsed
+        rate = made[name][0].commander.send_position_setpoint.call_count / streamed
         assert rate >= 20, rate
+        assert b.summary()[name]["setpoint_rate_hz"] >= 20
         made[name][0].high_level_commander.land.assert_called_once()  # landed on stop
+        assert b.summary()[name]["landed"] and b.summary()[name]["took_off"]
 
 
 def test_hover_on_a_stale_plan_land_on_lost_tracking_estop_on_geofence_and_command():

@@ -77,7 +77,9 @@ def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):
         timeout=30,
         env=child_env(),
     )
-    assert out.returncode == 0 and "deploy: ok: done" in out.stdout, out.stdout + out.stderr
+    assert out.returncode == 0 and "deploy: ok: motors off: cf1, cf2" in out.stdout, (
+        out.stdout + out.stderr
+    )
     time.sleep(0.3)
     for a in ("cf1", "cf2"):
         made[a][0].supervisor.send_emergency_stop.assert_called_once_with()
