@@ -146,9 +146,18 @@ class DroneState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class WorldState(_Msg, kw_only=True):
-    """The world at one tick, published every tick."""
+    """The world at one tick: published every tick, and in ``mocap`` mode also between ticks at
+    the world's state rate (the same tick, fresher poses).
+
+    Attributes:
+        epoch: a random number drawn when the world process starts: a new epoch announces a
+            restart (its ticks start again at 0). seq: this world's publication counter, which
+            only grows within an epoch.
+    """
 
     tick: Annotated[int, msgspec.Meta(ge=0)]
+    epoch: Annotated[int, msgspec.Meta(ge=0)] = 0
+    seq: Annotated[int, msgspec.Meta(ge=0)] = 0
     t_s: float
     stamp_ns: int
     clock: Literal["free", "lockstep"]

@@ -5,13 +5,20 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from agent.planner.episode import EpisodeResult
 from scenario.files import Scenario
 from scenario.groundtruth import World, evaluate_trajectory, executed_utilities
 
 
 def summarize(
-    scenario: Scenario, result: EpisodeResult, *, mode: str, wall_time_s: float
+    scenario: Scenario,
+    result: EpisodeResult,
+    *,
+    mode: str,
+    wall_time_s: float,
+    airborne: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """The summary as a JSON-ready dict.
 
@@ -19,11 +26,12 @@ def summarize(
     ``collisions_total``, ``wall_time_s`` and ``agents``; each agent has ``id``, ``group``,
     ``prior``, ``beta``, ``num_samples``, ``reached_goal``, ``time_to_goal_s``, ``collisions``,
     ``min_clearance_m``, ``final_distance_m``, ``utility``, ``mean_ess`` and ``positions``
-    ((T+1) x 3).
+    ((T+1) x 3). With ``airborne`` ((T+1, N) bool, flights of real or simulated Crazyflies),
+    clearance and collisions count only while each drone flew.
     """
     world = World(scenario.obstacles, scenario.drone_radius_m)
     goals = scenario.goals()
-    m = evaluate_trajectory(world, result.positions, goals)
+    m = evaluate_trajectory(world, result.positions, goals, airborne)
     J = executed_utilities(result.positions, goals, scenario.obstacles, scenario.weights)
     dt = scenario.limits.dt_s
     agents = []
@@ -39,7 +47,9 @@ def summarize(
                 "reached_goal": reached,
                 "time_to_goal_s": round(float(result.reached_step[i]) * dt, 6) if reached else None,
                 "collisions": int(m.collision_steps[i]),
-                "min_clearance_m": float(m.min_clearance_m[i]),
+                "min_clearance_m": None
+                if np.isnan(m.min_clearance_m[i])
+                else float(m.min_clearance_m[i]),
                 "final_distance_m": float(m.final_distance_m[i]),
                 "utility": float(J[i]),
                 "mean_ess": float(result.ess[:, i].mean()) if result.steps else None,
@@ -61,6 +71,10 @@ def summarize(
     }
 
 
+def _clear(c: float | None) -> str:
+    return "-" if c is None else f"{c:.3f}m"
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """The summary as a table for people."""
     lines = [
@@ -76,7 +90,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append(
             f"{a['id']:<8} {a['prior']:<28} {a['beta']:>6g} {a['num_samples']:>6} "
             f"{'yes' if a['reached_goal'] else 'NO':>5} {t_goal:>7} {a['collisions']:>5} "
-            f"{a['min_clearance_m']:>9.3f}m {a['utility']:>10.1f}"
+            f"{_clear(a['min_clearance_m']):>10} {a['utility']:>10.1f}"
         )
     verdict = "SUCCESS" if summary["success"] else "FAILED"
     lines += [

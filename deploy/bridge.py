@@ -202,6 +202,7 @@ class _Drone:
     last_step: float | None = None
     max_tracking_error_m: float = 0.0
     error: str = ""
+    airborne_ticks: list[int | None] | None = None  # world ticks: [take-off done, landing begun]
 
 
 FLYING = ("takeoff", "flying", "landing")
@@ -228,6 +229,7 @@ class Bridge:
         self.clock = clock
         self.lock = threading.RLock()
         self.world_done = ""  # the world's end reason, once it has ended
+        self.tick = 0  # the world's latest tick (for the flight record)
 
     def __enter__(self) -> Bridge:
         return self
@@ -286,6 +288,10 @@ class Bridge:
                 hit.append(k)
         return hit
 
+    def on_tick(self, tick: int) -> None:
+        """The world's tick of the latest state (the flight summary's clock)."""
+        self.tick = tick
+
     def on_world_done(self, reason: str) -> None:
         """The world ended its episode: every drone lands."""
         if not self.world_done:
@@ -322,7 +328,8 @@ class Bridge:
 
     def summary(self) -> dict[str, dict]:
         """Per drone: whether it took off and landed, its final phase and why, the setpoint rate
-        while streaming [Hz] and the largest distance between setpoint and pose [m]."""
+        while streaming [Hz], the largest distance between setpoint and pose [m], and the world
+        ticks between which it flew (``[take-off done, landing begun]``, None while it flies)."""
         with self.lock:
             return {
                 k: {
@@ -332,6 +339,7 @@ class Bridge:
                     "reason": d.reason,
                     "setpoint_rate_hz": round(d.setpoints / d.flying_s, 2) if d.flying_s else 0.0,
                     "max_tracking_error_m": round(d.max_tracking_error_m, 4),
+                    "airborne_ticks": d.airborne_ticks,
                     "error": d.error,
                 }
                 for k, d in self.drones.items()
@@ -427,6 +435,7 @@ class Bridge:
             else:
                 with self.lock:
                     d.phase, d.phase_since = "flying", now
+                    d.airborne_ticks = [self.tick, None]
         d.action, d.reason = action.name.lower(), why
         if action == Action.LAND:
             self._land(name, d, now, why)
@@ -460,6 +469,7 @@ class Bridge:
         with self.lock:
             d.phase, d.phase_since = "landing", now
             d.action, d.reason = "land", why
+            self._grounded(d)
         d.last_step = None
         log.warning("%s: landing: %s", name, why)
 
@@ -469,7 +479,12 @@ class Bridge:
         finally:
             with self.lock:
                 d.phase, d.action, d.reason = "stopped", "estop", why
+                self._grounded(d)
             log.error("%s: emergency stop: %s", name, why)
+
+    def _grounded(self, d: _Drone) -> None:
+        if d.airborne_ticks is not None and d.airborne_ticks[1] is None:
+            d.airborne_ticks[1] = self.tick
 
     def _guarded(self, name: str, d: _Drone, call: Callable[[], None], now: float) -> bool:
         """Run one drone's link call; on an exception that drone fails safe. True if it ran."""

@@ -128,6 +128,7 @@ class _FlightBus:
             self.bad.add(e.kind, "world", str(e))
             return
         now = time.monotonic()
+        self.bridge.on_tick(st.tick)
         for dr in st.drones:
             if dr.tracked:  # a lost track is no pose: the safety supervisor lands the drone
                 self.bridge.on_pose(dr.id, np.array(dr.position), now)

@@ -64,14 +64,23 @@ class TrajectoryMetrics:
 
 
 def evaluate_trajectory(
-    world: World, positions: np.ndarray, goals: np.ndarray
+    world: World, positions: np.ndarray, goals: np.ndarray, airborne: np.ndarray | None = None
 ) -> TrajectoryMetrics:
-    """Metrics of a (T+1, N, 3) executed trajectory (the start row included) [m]."""
+    """Metrics of a (T+1, N, 3) executed trajectory (the start row included) [m].
+
+    ``airborne``, (T+1, N) bool, limits the clearance and collision counts to the rows where
+    each drone flew: a real drone resting on the floor before take-off or after landing
+    touches the floor of the bounds without being in a collision. A drone that never flew has
+    no clearance (NaN) and no collision steps.
+    """
     pos = np.asarray(positions, dtype=np.float64)
     clear = np.array([world.clearances(p) for p in pos])  # (T+1, N)
+    if airborne is not None:
+        clear = np.where(np.asarray(airborne, dtype=bool), clear, np.inf)
+    lowest = clear.min(axis=0)
     return TrajectoryMetrics(
         collision_steps=(clear[1:] < 0).sum(axis=0),
-        min_clearance_m=clear.min(axis=0),
+        min_clearance_m=np.where(np.isfinite(lowest), lowest, np.nan),
         final_distance_m=np.linalg.norm(pos[-1] - goals, axis=1),
     )
 

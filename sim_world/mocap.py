@@ -2,7 +2,10 @@
 
 A `PoseSource` gives the newest pose of each rigid body (named like its drone) with the
 monotonic time it arrived. `MotionCaptureSource` reads any system the `motioncapture` library
-supports (Vicon, OptiTrack, Qualisys, VRPN, ..., and its ``mock`` backend) on its own thread.
+supports (Vicon, OptiTrack, Qualisys, VRPN, ..., and its ``mock`` backend) on its own thread;
+``--mocap-type sitl`` reads the true poses that `sim-crazyflie` streams for its simulated
+vehicles (``--mocap-host HOST:PORT``, default ``127.0.0.1:19900``), the way a motion-capture
+system would.
 """
 
 from __future__ import annotations
@@ -78,4 +81,12 @@ def open_pose_source(kind: str, host: str) -> PoseSource:
     Raises:
         MocapError: the source cannot be opened.
     """
+    if kind == "sitl":
+        from sim_crazyflie.mocap import DEFAULT_PORT, SitlMocapClient
+
+        name, _, port = (host or "127.0.0.1").partition(":")
+        try:
+            return SitlMocapClient(name or "127.0.0.1", int(port or DEFAULT_PORT))
+        except (ValueError, OSError) as e:
+            raise MocapError(f"--mocap-type sitl: cannot use {host!r} ({e})") from None
     return MotionCaptureSource(kind, host)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import secrets
 import sys
 import threading
 import time
@@ -74,6 +75,7 @@ class WorldConfig:
         start_timeout_s: longest wait for every agent to come alive before tick 0.
         bus: how to reach the bus. mode: ``sim`` or ``mocap``. mocap_type, mocap_host: the
             motion-capture source. tracking_lost_s: a pose older than this is not tracked.
+        state_rate_hz: ``mocap`` mode: states (poses) per second, between and at ticks.
     """
 
     scenario: str
@@ -86,6 +88,7 @@ class WorldConfig:
     mocap_type: str = "mock"
     mocap_host: str = ""
     tracking_lost_s: float = 0.3
+    state_rate_hz: float = 100.0
 
 
 class _Plans:
@@ -180,6 +183,10 @@ class WorldRun:
         self.reached = np.full(n, -1)
         self.lost_at: dict[str, int] = {}
         self.tick = 0
+        self.epoch = secrets.randbits(63)  # a new one announces a restart to every receiver
+        self.seq = 0
+        self.mocap: PoseSource | None = None
+        self._last_read = time.monotonic()
 
     # --- the bus -------------------------------------------------------------------------------
     def _serve_map(self, query) -> None:
@@ -233,9 +240,12 @@ class WorldRun:
             )
             for i, a in enumerate(self.ids)
         ]
+        self.seq += 1
         return encode(
             WorldState(
                 tick=self.tick,
+                epoch=self.epoch,
+                seq=self.seq,
                 t_s=self.tick * self.scenario.limits.dt_s,
                 stamp_ns=time.time_ns(),
                 clock=self.cfg.clock,
@@ -300,50 +310,80 @@ class WorldRun:
             return dict(plans.latest)
 
     def _free_plans(self, t0: float) -> dict[str, Plan]:
-        """Sleep until this tick's end on the wall clock; the latest plans then."""
-        dt = self.scenario.limits.dt_s
-        self.stop.wait(max(0.0, t0 + (self.tick + 1) * dt - time.monotonic()))
+        """Wait until this tick's end on the wall clock; the latest plans then.
+
+        In ``mocap`` mode the world publishes the drones' poses meanwhile, at ``state_rate_hz``:
+        a Crazyflie's estimator wants its external position at 100 Hz or more, whatever the
+        planner's step.
+        """
+        t_end = t0 + (self.tick + 1) * self.scenario.limits.dt_s
+        period = 1.0 / self.cfg.state_rate_hz
+        while not self.stop.is_set():
+            remaining = t_end - time.monotonic()
+            if remaining <= 0:
+                break
+            self.stop.wait(min(remaining, period))
+            if self.mocap is not None and time.monotonic() < t_end:
+                self._read_poses()
+                self.pub.put(self._state())
         with self.plans.cond:
             return dict(self.plans.latest)
 
-    def _advance(self, snapshot: dict[str, Plan], mocap: PoseSource | None) -> list[float]:
+    def _read_poses(self) -> None:
+        """The drones' positions, velocities and tracking, from the motion-capture source."""
+        assert self.mocap is not None
+        poses, now = self.mocap.snapshot(), time.monotonic()
+        x_new = self.x.copy()
+        for i, a in enumerate(self.ids):
+            p = poses.get(a)
+            self.tracked[i] = p is not None and now - p[1] <= self.cfg.tracking_lost_s
+            if p is not None:
+                x_new[i] = p[0]
+        self.v = (x_new - self.x) / max(now - self._last_read, 1e-3)
+        self.x, self._last_read = x_new, now
+
+    def _wait_for_poses(self) -> None:
+        """Before the clock starts in ``mocap`` mode: a pose of every drone, so that tick 0 is
+        where the drones really are (up to ``start_timeout_s``)."""
+        t_end = time.monotonic() + self.cfg.start_timeout_s
+        while not self.stop.is_set() and time.monotonic() < t_end:
+            missing = set(self.ids) - set(self.mocap.snapshot())
+            if not missing:
+                break
+            self.stop.wait(0.02)
+        else:
+            log.warning("starting without a pose of %s", sorted(missing))
+        self._read_poses()
+        self.v[:] = 0.0
+
+    def _advance(self, snapshot: dict[str, Plan]) -> list[float]:
         """One tick: move the drones (or read where they are), then judge them."""
-        dt = self.scenario.limits.dt_s
-        if mocap is None:
+        if self.mocap is None:
             self.x, self.v, ess = step_drones(self.x, snapshot, self.ids, self.tick, self.scenario)
         else:  # the drones fly themselves: the world relays where they are
-            poses, now = mocap.snapshot(), time.monotonic()
-            x_new = self.x.copy()
-            for i, a in enumerate(self.ids):
-                p = poses.get(a)
-                self.tracked[i] = p is not None and now - p[1] <= self.cfg.tracking_lost_s
-                if p is not None:
-                    x_new[i] = p[0]
-            self.v = (x_new - self.x) / dt
-            self.x = x_new
+            self._read_poses()
             ess = [float(snapshot[a].ess) if a in snapshot else 0.0 for a in self.ids]
         self.tick += 1
         self.collided = self.world.collisions(self.x)
-        at_goal = (
-            np.linalg.norm(self.x - self.goals, axis=1) <= self.scenario.episode.goal_tolerance_m
-        )
+        tol = self.scenario.episode.goal_tolerance_m
+        at_goal = np.linalg.norm(self.x - self.goals, axis=1) <= tol
         self.reached[(self.reached < 0) & at_goal] = self.tick
         return ess
 
     def run(self) -> dict:
         """Run the episode on the bus; return the run record."""
         cfg, ep = self.cfg, self.scenario.episode
-        traj, acts, ess_log = [self.x.copy()], [], []
         reason = "stopped"
         with open_session(cfg.bus) as session:
             self._declare(session)
             self._wait_for_agents()
-            mocap = (
-                open_pose_source(cfg.mocap_type, cfg.mocap_host) if cfg.mode == "mocap" else None
-            )
-            seen_alive = self.alive.snapshot()
-            t0 = time.monotonic()
             try:
+                if cfg.mode == "mocap":
+                    self.mocap = open_pose_source(cfg.mocap_type, cfg.mocap_host)
+                    self._wait_for_poses()
+                traj, acts, ess_log = [self.x.copy()], [], []
+                seen_alive = self.alive.snapshot()
+                t0 = time.monotonic()
                 while not self.stop.is_set() and not self.estop.is_set():
                     self.pub.put(self._state())
                     if cfg.clock == "lockstep":
@@ -360,7 +400,7 @@ class WorldRun:
                     seen_alive |= live
                     # A lost agent's plan is not executed, however fresh: its drone holds.
                     snapshot = {a: p for a, p in snapshot.items() if a in live}
-                    ess_log.append(self._advance(snapshot, mocap))
+                    ess_log.append(self._advance(snapshot))
                     traj.append(self.x.copy())
                     acts.append(self.v.copy())
                     if ep.stop_at_goal and self._all_at_goal():
@@ -370,8 +410,8 @@ class WorldRun:
                         reason = f"{ep.steps} steps"
                         break
             finally:
-                if mocap is not None:
-                    mocap.close()
+                if self.mocap is not None:
+                    self.mocap.close()
             if self.estop.is_set():
                 reason = "emergency stop"
             elif self.stop.is_set():
@@ -382,6 +422,7 @@ class WorldRun:
         return {
             "scenario": self.scenario.name,
             "clock": cfg.clock,
+            "mode": cfg.mode,
             "ids": self.ids,
             "dt_s": self.scenario.limits.dt_s,
             "steps": len(acts),
@@ -447,6 +488,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=d.tracking_lost_s,
         help="mocap: a pose older than this is lost",
     )
+    p.add_argument(
+        "--state-rate-hz",
+        type=float,
+        default=d.state_rate_hz,
+        help="mocap: publish the poses this often, whatever the planner's step",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
     args = p.parse_args(argv)
@@ -454,6 +501,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s sim-world %(levelname)s %(message)s",
     )
+    if args.world_mode == "mocap" and args.clock == "lockstep":
+        p.error("--clock lockstep waits for plans; real drones do not wait: use --clock free")
+    if not 1.0 <= args.state_rate_hz <= 1000.0:
+        p.error(f"--state-rate-hz must be in 1..1000, got {args.state_rate_hz}")
     try:
         cfg = WorldConfig(
             scenario=args.scenario,
@@ -466,6 +517,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             mocap_type=args.mocap_type,
             mocap_host=args.mocap_host,
             tracking_lost_s=args.tracking_lost_s,
+            state_rate_hz=args.state_rate_hz,
         )
         scenario = load_scenario(cfg.scenario).with_overrides(
             steps=args.steps,

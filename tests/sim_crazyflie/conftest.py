@@ -2,19 +2,12 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 
 import pytest
 
 from sim_crazyflie import SimFleet, VehicleSpec
-
-
-def free_udp_port() -> int:
-    """A loopback UDP port that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.sim_crazyflie.ports import free_udp_port
 
 
 @pytest.fixture
@@ -24,8 +17,9 @@ def make_fleet():
     made: list[SimFleet] = []
 
     def make(positions=((0.0, 0.0, 0.0),), **kw) -> SimFleet:
-        specs = [VehicleSpec(f"cf{i + 1}", free_udp_port(), tuple(p))
-                 for i, p in enumerate(positions)]
+        specs = [
+            VehicleSpec(f"cf{i + 1}", free_udp_port(), tuple(p)) for i, p in enumerate(positions)
+        ]
         fleet = SimFleet(specs, **kw).start()
         made.append(fleet)
         return fleet
@@ -76,6 +70,7 @@ def connect(cflib_drivers):
         return scf
 
     yield open_one
+    # cflib's close_link waits ~1 s for its reader threads' timeouts: close in the background.
     for scf in opened:
         if scf.is_link_open():
-            scf.close_link()
+            threading.Thread(target=scf.close_link, daemon=True).start()

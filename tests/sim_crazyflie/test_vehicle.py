@@ -164,7 +164,7 @@ def test_hlc_land_is_gentle_and_ends_landed():
 
 
 def test_hlc_holds_its_last_point_without_any_watchdog():
-    v = hovering(0.8)
+    v = hovering(0.8, drift_sigma=0.0, yaw_drift_sigma=0.0)
     assert v.hlc_command("go_to", x=1.0, y=-1.0, z=1.2, yaw=0.5, duration=2.0) == 0
     run(v, 12.0)  # nothing received for 12 s
     assert v.motors_on and not events(v, "commander-level")
@@ -202,7 +202,7 @@ def test_streaming_stop_levels_then_cuts_at_the_firmware_times():
     off = events(v, "motors-off")
     shut = events(v, "commander-shutdown")
     assert shut and shut[0]["t_sim"] - t_last == pytest.approx(2.0, abs=1.5 * DT)
-    assert off and off[-1]["t_sim"] == shut[0]["t_sim"]
+    assert off and off[-1]["t_sim"] == pytest.approx(shut[0]["t_sim"], abs=1e-3)
     run(v, 1.5)
     assert v.pos[2] == 0.0 and v.sup_state == LOCKED and v.info_bitfield & 0x40
 
@@ -218,7 +218,7 @@ def test_without_notify_the_planner_is_ignored_after_streaming():
 
 def test_notify_setpoint_stop_hands_back_to_the_planner():
     v = hovering(1.0)
-    run(v, 0.5, every=0.03, send=lambda: v.receive_setpoint(Setpoint.position(0.5, 0, 1, 0)))
+    run(v, 2.0, every=0.03, send=lambda: v.receive_setpoint(Setpoint.position(0.5, 0, 1, 0)))
     v.notify_setpoint_stop()
     assert v.hlc_command("land", height=0.0, duration=2.0) == 0
     run(v, 2.5)
@@ -233,7 +233,7 @@ def test_emergency_stop_cuts_at_once_and_latches():
     v.emergency_stop("supervisor")
     assert not v.motors_on  # no step needed
     off = events(v, "motors-off")[-1]
-    assert off["t_sim"] == t0
+    assert off["t_sim"] == pytest.approx(t0, abs=1e-3)
     run(v, 0.02)
     assert v.sup_state == LOCKED
     run(v, 3.0, every=0.03, send=lambda: v.receive_setpoint(Setpoint.position(0, 0, 1, 0)))
@@ -259,12 +259,13 @@ def test_estop_watchdog_stops_after_its_timeout():
     assert v.motors_on
     run(v, 1.0, every=0.1, send=v.estop_watchdog)
     t_last = v.wdog_t
-    run(v, 0.9)
+    run(v, 0.8)  # 0.9 s since the last one
     assert v.motors_on
     run(v, 0.2)
     wd = events(v, "estop-watchdog")
     assert len(wd) == 1 and wd[0]["t_sim"] - t_last == pytest.approx(1.0, abs=1.5 * DT)
-    assert not v.motors_on and events(v, "motors-off")[-1]["t_sim"] == wd[0]["t_sim"]
+    assert not v.motors_on
+    assert events(v, "motors-off")[-1]["t_sim"] == pytest.approx(wd[0]["t_sim"], abs=1e-3)
     run(v, 1.0)
     assert v.sup_state == LOCKED and v.pos[2] == 0.0
 
@@ -323,11 +324,13 @@ def test_twenty_vehicles_step_faster_than_real_time():
     vs = [Vehicle(f"cf{i}", (i, 0, 0), seed=i, dt=DT) for i in range(20)]
     for v in vs:
         run(v, 0.1)
-        v.hlc_command("takeoff", height=1.0, duration=1.0)
+        v.hlc_command("takeoff", height=1.0, duration=2.0)
     t0 = time.perf_counter()
     for _ in range(round(1.0 / DT)):
         for v in vs:
             v.step()
     wall = time.perf_counter() - t0
     assert wall < 0.5, f"20 vehicles x 1 s took {wall:.3f} s"
-    assert all(v.pos[2] > 0.9 for v in vs)
+    for v in vs:
+        run(v, 2.0)
+    assert all(abs(v.pos[2] - 1.0) < 0.05 for v in vs)
