@@ -281,6 +281,7 @@ class AgentNode:
         self.ess = 0.0
         self.published: deque[float] = deque(maxlen=500)
         self.position: np.ndarray | None = None
+        self.state_stamp_ns = 0  # wall-clock stamp of the state the plans start from
         self.tick = -1
         self.state_name = "waiting"
         self.ctl = threading.Lock()  # guards the operator controls below
@@ -383,6 +384,8 @@ class AgentNode:
             ibr_round=ibr_round,
             ess=self.ess,
             stamp_ns=time.time_ns(),
+            origin=None if self.position is None else tuple(float(p) for p in self.position),
+            state_stamp_ns=self.state_stamp_ns,
         )
         self.plan_pub.put(encode(msg))
         self.seq += 1
@@ -526,7 +529,7 @@ class AgentNode:
                 stop.wait(0.1)
                 continue
             x = st_pos[self.id]
-            self.position, self.tick = x, st.tick
+            self.position, self.tick, self.state_stamp_ns = x, st.tick, st.stamp_ns
             t = st.tick
             if t != plan_tick:  # a new tick: warm start from the shifted plan, fresh draws
                 if plan_tick >= 0 and t > plan_tick:

@@ -176,6 +176,9 @@ class Plan(_Msg, kw_only=True):
         positions: (H, 3) predicted positions after each step [m]. beta, prior_id: the planner's.
         ibr_round: 0 for a warm start, then 1..N_IBR. ess: effective sample size of the update.
         stamp_ns: sender's wall clock at publication (for latency on one host).
+        origin: the position it was planned from [m]; ``positions[k]`` is where the drone is
+            predicted ``(k + 1) * dt_s`` after ``state_stamp_ns``, the wall-clock stamp of the
+            world state that gave ``origin`` (a Crazyflie bridge times its setpoints by it).
     """
 
     agent_id: Text
@@ -189,6 +192,8 @@ class Plan(_Msg, kw_only=True):
     ibr_round: Annotated[int, msgspec.Meta(ge=0, le=10_000)]
     ess: float = 0.0
     stamp_ns: int = 0
+    origin: Vec3 | None = None
+    state_stamp_ns: int = 0
 
 
 class AgentStatus(_Msg, kw_only=True):

@@ -1,6 +1,6 @@
 """`coordinator`: the command line for people.
 
-    coordinator launch SCENARIO [--in-process] [--lockstep] [--json] [--plot out.png]
+    coordinator launch SCENARIO [--in-process | --lockstep | --sitl] [--json] [--plot out.png]
                        [--record run.mcap] [--seed N] [--samples D] [--prior SPEC]
                        [--order sequential|simultaneous] [--beta B] [--steps T]
     coordinator bus                                  # the embedded router, for runs by hand
@@ -72,6 +72,7 @@ class LaunchConfig:
     lockstep: bool = False
     listen: str = DEFAULT_ENDPOINT
     record: Path | None = None
+    sitl: bool = False
 
 
 class CliError(Exception):
@@ -90,6 +91,10 @@ def launch(cfg: LaunchConfig) -> int:
     if cfg.in_process and cfg.lockstep:
         raise CliError(
             "--lockstep selects the distributed world's clock; drop it with --in-process"
+        )
+    if cfg.sitl and (cfg.in_process or cfg.lockstep):
+        raise CliError(
+            "--sitl flies simulated Crazyflies in real time: drop --in-process and --lockstep"
         )
     if cfg.plot is not None and not cfg.plot.parent.is_dir():
         raise CliError(f"--plot: folder {str(cfg.plot.parent)!r} does not exist")
@@ -128,6 +133,7 @@ def launch(cfg: LaunchConfig) -> int:
                     steps=cfg.steps,
                     progress=cfg.progress,
                     record=cfg.record,
+                    sitl=cfg.sitl,
                 )
                 try:
                     _, summary = run_distributed(run, stop)
@@ -197,6 +203,11 @@ def _build_parser() -> argparse.ArgumentParser:
         "--lockstep",
         action="store_true",
         help="distributed: the world waits for every agent's plan each tick (reproducible)",
+    )
+    la.add_argument(
+        "--sitl",
+        action="store_true",
+        help="fly simulated Crazyflies through cflib and the deploy bridge (docs/deploy.md)",
     )
     la.add_argument(
         "--listen",
@@ -292,6 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             lockstep=args.lockstep,
             listen=args.listen,
             record=args.record,
+            sitl=args.sitl,
         )
         return launch(cfg)
     except CliError as e:

@@ -57,10 +57,15 @@ class DistributedRun:
     steps: int | None = None
     progress: bool = False
     record: Path | None = None
+    sitl: bool = False
 
     @property
     def clock(self) -> str:
         return "lockstep" if self.lockstep else "free"
+
+    @property
+    def mode(self) -> str:
+        return "distributed-sitl" if self.sitl else f"distributed-{self.clock}"
 
 
 def _child_env() -> dict[str, str]:
@@ -96,26 +101,48 @@ def record_to_result(record: dict[str, Any], n_agents: int, horizon: int) -> Epi
     )
 
 
-def child_commands(run: DistributedRun, record_path: Path) -> dict[str, list[str]]:
-    """The command line of every process of the run: the world first, then one per agent.
+def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
+    """The command line of every process of the run, in the order they start: (with ``sitl``
+    the simulated Crazyflies,) the world, one agent per drone (, and ``deploy fly``).
 
     The overrides go to the world, which serves them in its map; each agent builds itself from
     that map.
     """
     bus = bus_to_args(BusConfig(mode="client", connect=(run.endpoint,)))
+    py = [sys.executable, "-m"]
+    cmds: dict[str, list[str]] = {}
     world = [
-        sys.executable,
-        "-m",
+        *py,
         "sim_world.process",
         "--scenario",
         run.scenario_arg,
         "--clock",
         run.clock,
         "--record",
-        str(record_path),
+        str(tmpdir / "run.json"),
     ]
+    steps = run.steps
+    if run.sitl:
+        from coordinator.sitl import takeoff_ticks, write_fleet
+
+        fleet, ports, mocap_port = write_fleet(run.scenario, tmpdir)
+        cmds["crazyflies"] = [
+            *py,
+            "sim_crazyflie",
+            "--mocap-port",
+            str(mocap_port),
+            "--events",
+            str(tmpdir / "crazyflies.jsonl"),
+            *(
+                f"--vehicle={a.id}={ports[a.id]}@{a.start[0]},{a.start[1]},0"
+                for a in run.scenario.agents
+            ),
+        ]
+        world += ["--world-mode", "mocap", "--mocap-type", "sitl"]
+        world += ["--mocap-host", f"127.0.0.1:{mocap_port}"]
+        steps = (steps or run.scenario.episode.steps) + takeoff_ticks(run.scenario)
     for flag, value in (
-        ("--steps", run.steps),
+        ("--steps", steps),
         ("--seed", run.seed),
         ("--samples", run.samples),
         ("--prior", run.prior),
@@ -123,11 +150,10 @@ def child_commands(run: DistributedRun, record_path: Path) -> dict[str, list[str
     ):
         if value is not None:
             world += [flag, str(value)]
-    cmds = {"world": world + bus}
+    cmds["world"] = world + bus
     for a in run.scenario.ids:
         cmds[a] = [
-            sys.executable,
-            "-m",
+            *py,
             "agent.node",
             "--id",
             a,
@@ -136,7 +162,14 @@ def child_commands(run: DistributedRun, record_path: Path) -> dict[str, list[str
             "--exit-when-done",
             *bus,
         ]
+    if run.sitl:
+        flight = str(tmpdir / "flight.json")
+        cmds["deploy"] = [*py, "deploy.cli", "fly", str(fleet), "--summary", flight, *bus]
     return cmds
+
+
+# A child that must be up before the next starts, and the line its log shows when it is.
+READY = {"crazyflies": "sim_crazyflie ready:"}
 
 
 class _Team:
@@ -151,23 +184,36 @@ class _Team:
                 self.logs[name] = open(logdir / f"{name}.log", "w")
                 self.procs[name] = subprocess.Popen(
                     cmd,
-                    stdout=subprocess.DEVNULL,
+                    stdout=self.logs[name] if name in READY else subprocess.DEVNULL,
                     stderr=self.logs[name],
                     stdin=subprocess.DEVNULL,
                     env=_child_env(),
                 )
+                if name in READY:
+                    self._wait_ready(name, READY[name], 20.0)
         except BaseException:
             self.close()
             raise
 
+    def _wait_ready(self, name: str, marker: str, timeout_s: float) -> None:
+        t_end = time.monotonic() + timeout_s
+        while marker not in (self.logdir / f"{name}.log").read_text():
+            if self.procs[name].poll() is not None or time.monotonic() > t_end:
+                raise LaunchError(
+                    f"{name} did not start (exit code {self.procs[name].poll()}):\n"
+                    + self.log_tail(name, 2000)
+                )
+            time.sleep(0.05)
+
     def log_tail(self, name: str, n: int) -> str:
         return (self.logdir / f"{name}.log").read_text()[-n:]
 
-    def wait_agents(self, timeout_s: float) -> None:
-        """Give the agents ``timeout_s`` to exit by themselves after the world ended."""
+    def wait_others(self, timeout_s: float) -> None:
+        """Give the agents (and the bridge, landing) ``timeout_s`` to exit by themselves after
+        the world ended."""
         t_end = time.monotonic() + timeout_s
         for name, p in self.procs.items():
-            if name == "world":
+            if name in ("world", *READY):
                 continue
             try:
                 p.wait(timeout=max(0.05, t_end - time.monotonic()))
@@ -223,6 +269,7 @@ def run_distributed(
     with tempfile.TemporaryDirectory(prefix="ibr-run-") as tmp:
         tmpdir = Path(tmp)
         record_path = tmpdir / "run.json"
+        flight_path = tmpdir / "flight.json"
         try:
             router = open_session(router_config(run.endpoint))
         except BusConfigError as e:
@@ -236,13 +283,14 @@ def run_distributed(
 
                 recorder = Recorder(router, run.record)
             t0 = time.monotonic()
-            team = _Team(child_commands(run, record_path), tmpdir)
+            team = _Team(child_commands(run, tmpdir), tmpdir)
             try:
                 world = team.procs["world"]
                 _follow(router, world, run, stop)
                 if stop.is_set():
                     raise KeyboardInterrupt
-                team.wait_agents(5.0)
+                # Landing and the links' settling take up to about 8 s after the world ends.
+                team.wait_others(30.0 if run.sitl else 5.0)
             finally:
                 team.close()
                 if recorder is not None:
@@ -257,8 +305,16 @@ def run_distributed(
                 for a in s.ids
                 if team.procs[a].returncode not in (0, -15, 130)
             }
+            flight = None
+            if run.sitl:
+                if not flight_path.exists():
+                    code = team.procs["deploy"].returncode
+                    tail = team.log_tail("deploy", 2000)
+                    raise LaunchError(f"deploy fly exited with code {code}:\n{tail}")
+                flight = json.loads(flight_path.read_text())["drones"]
     result = record_to_result(record, len(s.ids), s.episode.horizon_steps)
-    summary = summarize(s, result, mode=f"distributed-{run.clock}", wall_time_s=wall)
+    airborne = None if flight is None else airborne_mask(flight, s.ids, result.steps)
+    summary = summarize(s, result, mode=run.mode, wall_time_s=wall, airborne=airborne)
     summary["end_reason"] = record["reason"]
     summary["lost_agents"] = record["lost_at_step"]
     summary["world_bad_messages"] = record["bad_messages"]
@@ -271,4 +327,31 @@ def run_distributed(
         }
     for a in summary["agents"]:
         a["lost_at_step"] = record["lost_at_step"].get(a["id"])
+        if flight is not None:
+            f = flight.get(a["id"], {})
+            a["flight"] = {
+                k: f.get(k)
+                for k in (
+                    "took_off",
+                    "landed",
+                    "final_phase",
+                    "setpoint_rate_hz",
+                    "max_tracking_error_m",
+                    "airborne_ticks",
+                    "reason",
+                    "error",
+                )
+            }
     return record, summary
+
+
+def airborne_mask(flight: dict[str, dict], ids: list[str], steps: int) -> np.ndarray:
+    """(steps + 1, N) bool: the rows of the world's trajectory where each drone flew, from the
+    bridge's ``airborne_ticks`` (a drone that never took off flew nowhere)."""
+    mask = np.zeros((steps + 1, len(ids)), dtype=bool)
+    for i, a in enumerate(ids):
+        ticks = (flight.get(a) or {}).get("airborne_ticks")
+        if ticks:
+            first, last = ticks[0], steps if ticks[1] is None else ticks[1]
+            mask[max(first, 0) : last + 1, i] = True
+    return mask

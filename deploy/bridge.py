@@ -54,7 +54,13 @@ class DroneLink:
         self.cf.supervisor.send_arming_request(on)
 
     def takeoff(self, height_m: float, duration_s: float) -> None:
-        """Non-blocking: the high-level commander flies it (yaw in radians)."""
+        """Non-blocking: the high-level commander flies it (yaw in radians).
+
+        The notify-setpoint-stop first hands control to the high-level commander: a zero
+        setpoint left by an earlier link's close (`deploy check`, a script) holds priority over
+        it in the firmware, and the take-off would be ignored.
+        """
+        self.cf.commander.send_notify_setpoint_stop()
         self.cf.high_level_commander.takeoff(height_m, duration_s, yaw=0.0)
 
     def setpoint(self, p: np.ndarray) -> None:
@@ -186,7 +192,8 @@ class _Drone:
     last_pose: float | None = None
     plan: np.ndarray | None = None  # (H+1, 3): start, then the predicted positions
     plan_dt: float = 0.2
-    plan_t: float | None = None
+    plan_t: float | None = None  # when the plan arrived (its freshness)
+    plan_start: float = 0.0  # when the drone was at the plan's first point (its timing)
     alive: bool = True
     lost_since: float | None = None
     battery_v: float | None = None
@@ -203,10 +210,12 @@ class _Drone:
     max_tracking_error_m: float = 0.0
     error: str = ""
     airborne_ticks: list[int | None] | None = None  # world ticks: [take-off done, landing begun]
+    landed_at: float | None = None
 
 
 FLYING = ("takeoff", "flying", "landing")
 DONE = ("landed", "stopped")
+LANDED_SETTLE_S = 2.5  # the firmware's is-flying hysteresis (2 s) and a margin
 
 
 class Bridge:
@@ -248,15 +257,32 @@ class Bridge:
                 return
         self._guarded(drone, d, lambda: d.link.extpos(d.position), now)
 
-    def on_plan(self, drone: str, positions: np.ndarray, dt_s: float, now: float) -> None:
+    def on_plan(
+        self,
+        drone: str,
+        positions: np.ndarray,
+        dt_s: float,
+        now: float,
+        *,
+        origin: np.ndarray | None = None,
+        start: float | None = None,
+    ) -> None:
+        """A new plan: ``positions`` (H, 3) [m], step ``dt_s``, arrived at ``now``.
+
+        ``origin`` is where it was planned from and ``start`` (on this clock) when the drone was
+        there: ``positions[k]`` is its target ``(k + 1) * dt_s`` after ``start``. Without them
+        the plan starts from the drone's last pose, now.
+        """
         d = self.drones.get(drone)
         if d is None:
             return
         with self.lock:
-            if d.position is None:
+            if origin is None and d.position is None:
                 return
-            d.plan = np.vstack([d.position, positions])
+            first = d.position if origin is None else np.asarray(origin, dtype=np.float64)
+            d.plan = np.vstack([first, positions])
             d.plan_dt, d.plan_t = dt_s, now
+            d.plan_start = now if start is None else min(start, now)
 
     def on_alive(self, drone: str, alive: bool, now: float) -> None:
         d = self.drones.get(drone)
@@ -373,9 +399,13 @@ class Bridge:
                 with self.lock:
                     d.phase, d.phase_since, d.took_off = "takeoff", now, True
 
-    def _target(self, d: _Drone, now: float) -> np.ndarray:
-        s = (now - d.plan_t) / d.plan_dt  # plan steps since it arrived, interpolated
-        k = min(int(s), len(d.plan) - 2)
+    def _target(self, d: _Drone, now: float, lead_s: float | None = None) -> np.ndarray:
+        """The plan's position ``lead_s`` (default ``setpoint_lead_s``) ahead of ``now``,
+        interpolated: a position controller lags a moving setpoint by about speed / gain, so
+        the setpoint leads."""
+        lead = self.safety.setpoint_lead_s if lead_s is None else lead_s
+        s = (now + lead - d.plan_start) / d.plan_dt
+        k = min(max(int(s), 0), len(d.plan) - 2)
         f = min(max(s - k, 0.0), 1.0)
         return d.plan[k] + f * (d.plan[k + 1] - d.plan[k])
 
@@ -386,7 +416,10 @@ class Bridge:
         """
         out = {}
         for name, d in list(self.drones.items()):
-            if d.phase in (*DONE, "ground"):
+            if d.phase == "landed":  # its watchdog, once fed, must be fed until the link closes
+                self._guarded(name, d, d.link.keepalive, now)
+                continue
+            if d.phase in ("stopped", "ground"):
                 continue
             try:
                 decision = self._step_one(name, d, now)
@@ -410,6 +443,7 @@ class Bridge:
             )
             estop = d.estop
             target = self._target(d, now) if d.plan is not None else None
+            planned = self._target(d, now, 0.0) if d.plan is not None else None
             position = None if d.position is None else d.position.copy()
         action, why = decide(view, now, self.bounds, self.safety, estop=estop)
         if self.world_done and action < Action.LAND:
@@ -419,9 +453,8 @@ class Bridge:
             return action, why
         if d.phase == "landing":  # one way: nothing but an e-stop interrupts a landing
             if now - d.phase_since >= self.safety.land_duration_s:
-                d.link.arm(False)
                 with self.lock:
-                    d.phase = "landed"
+                    d.phase, d.landed_at = "landed", now
                 log.info("%s: landed", name)
             else:
                 d.link.keepalive()
@@ -444,25 +477,22 @@ class Bridge:
                 d.hover_at = position
                 log.warning("%s: hovering: %s", name, why)
             if d.hover_at is not None:
-                self._setpoint(d, d.hover_at, position, now)
+                self._setpoint(d, d.hover_at, now)
         else:
             d.hover_at = None
-            self._setpoint(d, target, position, now)
+            self._setpoint(d, target, now)
+            if position is not None:  # how far the drone is from where its plan has it now
+                error = float(np.linalg.norm(planned - position))
+                d.max_tracking_error_m = max(d.max_tracking_error_m, error)
         d.link.keepalive()
         return action, why
 
-    def _setpoint(
-        self, d: _Drone, target: np.ndarray, position: np.ndarray | None, now: float
-    ) -> None:
+    def _setpoint(self, d: _Drone, target: np.ndarray, now: float) -> None:
         d.link.setpoint(target)
         d.setpoints += 1
         if d.last_step is not None:
             d.flying_s += min(now - d.last_step, 1.0)
         d.last_step = now
-        if position is not None:
-            d.max_tracking_error_m = max(
-                d.max_tracking_error_m, float(np.linalg.norm(target - position))
-            )
 
     def _land(self, name: str, d: _Drone, now: float, why: str) -> None:
         d.link.land(self.safety.land_duration_s)
@@ -548,10 +578,23 @@ class Bridge:
                 log.warning("%s: still landing when the bridge closes", k)
 
     def close(self) -> None:
-        """Land every drone still flying, then close every link (see the module docstring)."""
+        """Land every drone still flying, then close every link (see the module docstring).
+
+        A link is closed no sooner than `LANDED_SETTLE_S` after its drone landed: closing sends
+        a zero setpoint, and a firmware that still counts the drone as flying (its 2 s
+        hysteresis) then levels out and locks the drone until it is rebooted.
+        """
         try:
             if any(d.phase in FLYING for d in self.drones.values()):
                 self.finish()
+            landed = [d.landed_at for d in self.drones.values() if d.landed_at is not None]
+            period = 1.0 / self.safety.setpoint_rate_hz
+            while landed and self.clock() < max(landed) + LANDED_SETTLE_S:
+                self.step(self.clock())  # keep-alives for the landed
+                time.sleep(period)
+            for k, d in self.drones.items():
+                if d.phase == "landed":
+                    self._guarded(k, d, lambda d=d: d.link.arm(False), self.clock())
         finally:
             for k, d in self.drones.items():
                 try:

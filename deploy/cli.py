@@ -137,13 +137,20 @@ class _FlightBus:
 
     def on_plan(self, sample) -> None:
         plan = plan_from_sample(sample, self.horizon, self.bad)
-        if plan is not None:
-            self.bridge.on_plan(
-                plan.agent_id,
-                plan.positions.to_numpy("positions", (self.horizon, 3)),
-                plan.dt_s,
-                time.monotonic(),
-            )
+        if plan is None:
+            return
+        now = time.monotonic()
+        # The plan starts where and when its world state was: its wall-clock stamp, on this
+        # process's monotonic clock (one host, or hosts whose clocks agree).
+        start = now - (time.time_ns() - plan.state_stamp_ns) / 1e9 if plan.state_stamp_ns else None
+        self.bridge.on_plan(
+            plan.agent_id,
+            plan.positions.to_numpy("positions", (self.horizon, 3)),
+            plan.dt_s,
+            now,
+            origin=None if plan.origin is None else np.array(plan.origin),
+            start=start,
+        )
 
     def on_alive(self, sample) -> None:
         change = liveliness_change(sample)

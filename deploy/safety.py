@@ -39,6 +39,9 @@ class SafetyConfig:
     agent_lost_land_s: float = 2.0
     geofence_margin_m: float = 0.3
     setpoint_rate_hz: float = 30.0
+    # The firmware's position controller (gain 2/s) lags a moving setpoint by speed / 2 s^-1:
+    # the streamed setpoint leads the plan by this much so that the drone keeps to it.
+    setpoint_lead_s: float = 0.5
     takeoff_height_m: float = 0.5
     takeoff_duration_s: float = 2.0
     land_duration_s: float = 3.0

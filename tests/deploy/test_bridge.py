@@ -50,8 +50,9 @@ def test_takeoff_params_and_landing_use_the_real_api():
     cf.param.set_value.assert_called_with("kalman.pNAcc_xy", "0.5")
     cf.supervisor.send_arming_request.assert_called_with(True)
     cf.high_level_commander.takeoff.assert_called_once_with(0.5, 2.0, yaw=0.0)
+    cf.commander.send_notify_setpoint_stop.assert_called_once_with()  # hands over to the HLC
     b.land_all(1.0)
-    cf.commander.send_notify_setpoint_stop.assert_called_once_with()
+    assert cf.commander.send_notify_setpoint_stop.call_count == 2  # and back, to land
     cf.high_level_commander.land.assert_called_once_with(0.0, 3.0, yaw=0.0)
 
 
@@ -65,7 +66,8 @@ def test_setpoints_follow_the_plan_interpolated():
     b.on_pose("cf1", np.array([1.0, 1.0, 0.5]), now + 0.1)
     assert b.step(now + 0.1)["cf1"] == (Action.FLY, "ok")
     x, y, z, yaw = made["cf1"][0].commander.send_position_setpoint.call_args.args
-    assert x == pytest.approx(1.1) and (y, z, yaw) == (1.0, 0.5, 0.0)
+    # 0.1 s after the plan, plus the setpoint's lead, along a plan at 1 m/s:
+    assert x == pytest.approx(1.0 + 0.1 + b.safety.setpoint_lead_s) and (y, z, yaw) == (1, 0.5, 0)
     made["cf1"][0].supervisor.send_emergency_stop_watchdog.assert_called()
 
 

@@ -1,0 +1,341 @@
+"""Mutual TLS and access control for the bus: the Zenoh config entries, as ``BusConfig.extra``.
+
+Pure builders: no Zenoh import, no network; the only I/O is a ``stat`` of the key files so that a
+missing or world-readable key is reported by name instead of as Zenoh's "Unable to connect". The
+files are those of a key set made by `coordinator.keys` (``DIR/ca.pem``, ``DIR/NAME.pem``,
+``DIR/NAME.key``; the router's identity is ``router``); `coordinator.keys.load_identity` checks
+them in depth (signature, expiry, key match).
+
+    bus = secure_bus(BusConfig(connect=("tcp/10.0.0.1:7447",)), keys_dir, "cf1")
+    bus = secure_bus(router_config("tcp/0.0.0.0:7447"), keys_dir, "router", agent_ids=ids)
+
+* Every link is ``tls/``: `tls_endpoint` turns ``tcp/H:P`` into ``tls/H:P``. Clients present
+  their certificate (``enable_mtls`` on both sides; without it on the client, the router answers
+  CertificateRequired) and check the router's against ``ca.pem`` and the dialled name (the router
+  certificate's SAN must hold the host or address clients dial).
+* The router admits only certificates of the CA, and its ACL (`acl_rules`) decides, by the
+  client certificate's CN, what each identity may do. Default deny.
+* Denials are silent: a denied put returns normally and reaches nobody; a denied query returns
+  at once with zero replies, as if nobody served the key; a denied token or queryable is
+  declared without error and nobody sees it. Non-coordinators must query the exact key
+  ``ibr/world/map``: an ACL key must *include* the queried key, so ``ibr/world/*`` is denied.
+* The router's own in-process session is not checked on ingress: whatever runs in the router's
+  process (`coordinator launch`, `coordinator bus`) is fully trusted.
+* Only ``client`` and ``router`` modes: peers would talk to each other past the router's ACL.
+
+**A user's ``--config FILE``.** `bus_schemas.session.zenoh_config` loads the file first, then
+applies the flags and ``extra`` with ``insert_json5``, so these win over the file:
+
+* ``mode``, ``connect/endpoints``, ``listen/endpoints`` (from the flags, always; today silently),
+  ``scouting/multicast/enabled``, ``transport/shared_memory/enabled``, ``transport/link/tx/lease``;
+* from the client extra: ``transport/link/tls/{root_ca_certificate, connect_certificate,
+  connect_private_key, enable_mtls, verify_name_on_connect}``;
+* from the router extra: ``transport/link/tls/{root_ca_certificate, listen_certificate,
+  listen_private_key, enable_mtls}`` and the whole ``access_control`` section.
+
+Everything else in the file stays (e.g. ``transport/auth/usrpwd``, other TLS fields). A file
+that sets a ``*_base64`` twin of a path set here makes `zenoh.open` fail ("Only one between ...");
+endpoints with inline ``#...`` TLS settings are refused by `tls_endpoint`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import stat
+from collections.abc import Iterable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from bus_schemas import keys
+from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+from bus_schemas.session import BusConfig, BusConfigError
+
+ROUTER = "router"
+COORDINATOR = "coordinator"
+WORLD = "world"
+DEPLOY = "deploy"
+SERVICES = (COORDINATOR, WORLD, DEPLOY)
+RESERVED = frozenset({"ca", ROUTER, *SERVICES})
+"""Names an agent id may not take (case-insensitive), as in `coordinator.keys`."""
+
+TLS = "transport/link/tls"
+_ENDPOINT = re.compile(
+    r"^(?P<proto>[a-z0-9-]+)/(?P<host>\[[0-9A-Fa-f:.]+\]|[^:/?#\[\]]+):(?P<port>\d+)$"
+)
+
+ExtraPairs = tuple[tuple[str, str], ...]
+
+
+# --- the ACL ------------------------------------------------------------------------------------
+
+
+def _rule(rid: str, messages: list[str], flow: str, key_exprs: list[str]) -> dict[str, Any]:
+    return {
+        "id": rid,
+        "messages": messages,
+        "flows": [flow],
+        "permission": "allow",
+        "key_exprs": key_exprs,
+    }
+
+
+def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
+    """The router's ``access_control`` section: default deny, subjects by certificate CN.
+
+    * everyone (coordinator, world, deploy, the agents): declare subscribers and liveliness
+      subscribers and send liveliness queries on ``ibr/**``; query ``ibr/world/map``; receive
+      (egress) puts, deletes, tokens, queries and replies on ``ibr/**``;
+    * ``coordinator``: query ``ibr/world/cmd``, ``ibr/deploy/cmd`` and ``ibr/agent/*/cmd``;
+    * ``world``: put ``ibr/world/state``; serve (queryable and reply) ``ibr/world/map`` and
+      ``ibr/world/cmd``;
+    * ``deploy``: put ``ibr/deploy/status``; token ``ibr/deploy/alive``; serve ``ibr/deploy/cmd``;
+    * each agent ``<id>``: put ``ibr/agent/<id>/plan`` and ``.../status``; token
+      ``ibr/agent/<id>/alive``; serve ``ibr/agent/<id>/cmd``.
+
+    A query needs four permissions (query ingress for the querier, query egress for the
+    queryable's owner, reply ingress for the replier, reply egress for the querier); egress is
+    granted broadly on ``ibr/**`` because queries only reach queryables whose declaration passed
+    ingress, and a narrow egress would break the coordinator's wildcard queries. The per-owner
+    reply rule is what stops an agent answering another agent's commands. ``router`` is in no
+    subject: a client with the router's certificate may do nothing.
+
+    Raises:
+        BusConfigError: an agent id is invalid, reserved, or listed twice.
+    """
+    ids = _agent_list(agent_ids)
+    everyone = [*SERVICES, *ids]
+    all_keys = f"{keys.PREFIX}/**"
+    rules = [
+        _rule(
+            "everyone.read",
+            ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+            "ingress",
+            [all_keys],
+        ),
+        _rule(
+            "everyone.receive",
+            ["put", "delete", "liveliness_token", "query", "reply"],
+            "egress",
+            [all_keys],
+        ),
+        _rule("everyone.query_map", ["query"], "ingress", [keys.WORLD_MAP]),
+        _rule(
+            "coordinator.command",
+            ["query"],
+            "ingress",
+            [keys.WORLD_CMD, keys.DEPLOY_CMD, keys.ALL_AGENT_CMDS],
+        ),
+        _rule("world.publish", ["put", "delete"], "ingress", [keys.WORLD_STATE]),
+        _rule(
+            "world.serve",
+            ["declare_queryable", "reply"],
+            "ingress",
+            [keys.WORLD_MAP, keys.WORLD_CMD],
+        ),
+        _rule("deploy.publish", ["put", "delete"], "ingress", [keys.DEPLOY_STATUS]),
+        _rule("deploy.alive", ["liveliness_token"], "ingress", [keys.DEPLOY_ALIVE]),
+        _rule("deploy.serve", ["declare_queryable", "reply"], "ingress", [keys.DEPLOY_CMD]),
+    ]
+    subjects = [
+        {"id": "role.everyone", "cert_common_names": everyone},
+        *({"id": f"id.{name}", "cert_common_names": [name]} for name in everyone),
+    ]
+    policies = [
+        {
+            "id": "everyone",
+            "rules": ["everyone.read", "everyone.receive", "everyone.query_map"],
+            "subjects": ["role.everyone"],
+        },
+        {"id": COORDINATOR, "rules": ["coordinator.command"], "subjects": ["id.coordinator"]},
+        {"id": WORLD, "rules": ["world.publish", "world.serve"], "subjects": ["id.world"]},
+        {
+            "id": DEPLOY,
+            "rules": ["deploy.publish", "deploy.alive", "deploy.serve"],
+            "subjects": ["id.deploy"],
+        },
+    ]
+    for a in ids:
+        rules += [
+            _rule(
+                f"agent.{a}.publish", ["put", "delete"], "ingress", [keys.plan(a), keys.status(a)]
+            ),
+            _rule(f"agent.{a}.alive", ["liveliness_token"], "ingress", [keys.alive(a)]),
+            _rule(
+                f"agent.{a}.serve", ["declare_queryable", "reply"], "ingress", [keys.agent_cmd(a)]
+            ),
+        ]
+        policies.append(
+            {
+                "id": f"agent.{a}",
+                "rules": [f"agent.{a}.publish", f"agent.{a}.alive", f"agent.{a}.serve"],
+                "subjects": [f"id.{a}"],
+            }
+        )
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def _agent_list(agent_ids: Iterable[str]) -> list[str]:
+    if isinstance(agent_ids, str):
+        raise BusConfigError(f"agent_ids must be a list of ids, got the string {agent_ids!r}")
+    out: list[str] = []
+    seen: dict[str, str] = {}
+    for a in agent_ids:
+        try:
+            validate_agent_id(a)
+        except InvalidAgentIdError as e:
+            raise BusConfigError(f"ACL: {e}") from None
+        low = a.lower()
+        if low in RESERVED:
+            raise BusConfigError(
+                f"ACL: agent id {a!r} is reserved ({', '.join(sorted(RESERVED))}): it would get "
+                "that identity's rights"
+            )
+        if low in seen:
+            raise BusConfigError(f"ACL: agent id {a!r} listed twice (or as {seen[low]!r})")
+        seen[low] = a
+        out.append(a)
+    return out
+
+
+# --- TLS ----------------------------------------------------------------------------------------
+
+
+def tls_endpoint(endpoint: str) -> str:
+    """``tcp/HOST:PORT`` -> ``tls/HOST:PORT``; a ``tls/HOST:PORT`` endpoint is returned as is.
+
+    Raises:
+        BusConfigError: another protocol, inline ``?``/``#`` settings, or a bad host or port.
+    """
+    if not isinstance(endpoint, str):
+        raise BusConfigError(f"endpoint must be a string like tcp/127.0.0.1:7447, got {endpoint!r}")
+    if "#" in endpoint or "?" in endpoint:
+        raise BusConfigError(
+            f"endpoint {endpoint!r}: inline '?'/'#' settings are not supported on a secure bus "
+            "(the TLS settings come from the key set)"
+        )
+    m = _ENDPOINT.match(endpoint.strip())
+    if m is None:
+        raise BusConfigError(f"endpoint {endpoint!r} must look like tcp/HOST:PORT or tls/HOST:PORT")
+    proto, host, port = m["proto"], m["host"], int(m["port"])
+    if proto not in ("tcp", "tls"):
+        raise BusConfigError(
+            f"endpoint {endpoint!r}: protocol {proto!r} cannot be secured here; use tcp/ or tls/"
+        )
+    if not 1 <= port <= 65535:
+        raise BusConfigError(f"endpoint {endpoint!r}: port {port} is not in 1-65535")
+    return f"tls/{host}:{port}"
+
+
+def key_files(keys_dir: Path | str, identity: str) -> tuple[Path, Path, Path]:
+    """``(ca.pem, IDENTITY.pem, IDENTITY.key)`` in ``keys_dir``, after a ``stat`` check: present,
+    and the key readable by its owner only.
+
+    Raises:
+        BusConfigError: naming the file and what is wrong.
+    """
+    root = Path(keys_dir)
+    if not isinstance(identity, str) or identity.lower() == "ca":
+        raise BusConfigError(f"identity {identity!r} is not a key-set identity")
+    if identity not in RESERVED:
+        try:
+            validate_agent_id(identity)
+        except InvalidAgentIdError as e:
+            raise BusConfigError(f"identity: {e}") from None
+    if not root.is_dir():
+        raise BusConfigError(f"keys: {root}: no such directory")
+    files = (root / "ca.pem", root / f"{identity}.pem", root / f"{identity}.key")
+    for p in files:
+        if not p.is_file():
+            raise BusConfigError(f"keys: {p}: missing (identity {identity!r})")
+    mode = stat.S_IMODE(files[2].stat().st_mode)
+    if mode & 0o077:
+        raise BusConfigError(
+            f"keys: {files[2]}: permissions {mode:04o} are too open: group/others can access this "
+            f"private key (run: chmod 600 {files[2]})"
+        )
+    return tuple(p.resolve() for p in files)  # type: ignore[return-value]
+
+
+def secure_client_extra(
+    keys_dir: Path | str, identity: str, *, verify_name: bool = True
+) -> ExtraPairs:
+    """``BusConfig.extra`` for a client with ``identity``'s certificate (mutual TLS).
+
+    ``verify_name=False`` skips the check of the router certificate's name (the CA chain is still
+    checked); prefer adding the router's host to its certificate (`coordinator.keys`).
+    """
+    ca, cert, key = key_files(keys_dir, identity)
+    return (
+        (f"{TLS}/root_ca_certificate", json.dumps(str(ca))),
+        (f"{TLS}/connect_certificate", json.dumps(str(cert))),
+        (f"{TLS}/connect_private_key", json.dumps(str(key))),
+        (f"{TLS}/enable_mtls", "true"),
+        (f"{TLS}/verify_name_on_connect", json.dumps(bool(verify_name))),
+    )
+
+
+def secure_router_extra(
+    keys_dir: Path | str, identity: str, agent_ids: Iterable[str]
+) -> ExtraPairs:
+    """``BusConfig.extra`` for the router: TLS with ``identity``'s certificate (``router``), client
+    certificates required and checked against ``ca.pem``, and `acl_rules` for ``agent_ids``."""
+    acl = acl_rules(agent_ids)
+    ca, cert, key = key_files(keys_dir, identity)
+    return (
+        (f"{TLS}/root_ca_certificate", json.dumps(str(ca))),
+        (f"{TLS}/listen_certificate", json.dumps(str(cert))),
+        (f"{TLS}/listen_private_key", json.dumps(str(key))),
+        (f"{TLS}/enable_mtls", "true"),
+        ("access_control", json.dumps(acl)),
+    )
+
+
+def secure_bus(
+    bus: BusConfig,
+    keys_dir: Path | str,
+    identity: str,
+    agent_ids: Iterable[str] | None = None,
+    *,
+    verify_name: bool = True,
+) -> BusConfig:
+    """``bus`` with ``tls/`` endpoints and the extra of `secure_router_extra` (mode ``router``,
+    ``agent_ids`` required) or `secure_client_extra` (mode ``client``), after ``bus.extra``.
+
+    Raises:
+        BusConfigError: peer mode, a router that connects or a client that listens, no agent
+            list for a router, or any error of the builders.
+    """
+    if bus.mode == "router":
+        if agent_ids is None:
+            raise BusConfigError("a secure router needs agent_ids for its ACL")
+        if bus.connect:
+            raise BusConfigError(
+                f"a secure router does not connect to other routers (connect {list(bus.connect)})"
+            )
+        if not bus.listen:
+            raise BusConfigError("a secure router needs a listen endpoint")
+        extra = secure_router_extra(keys_dir, identity, agent_ids)
+        return replace(
+            bus, listen=tuple(tls_endpoint(e) for e in bus.listen), extra=(*bus.extra, *extra)
+        )
+    if bus.mode == "client":
+        if bus.listen:
+            raise BusConfigError(f"a secure client does not listen (listen {list(bus.listen)})")
+        if not bus.connect:
+            raise BusConfigError("a secure client needs a connect endpoint")
+        extra = secure_client_extra(keys_dir, identity, verify_name=verify_name)
+        return replace(
+            bus, connect=tuple(tls_endpoint(e) for e in bus.connect), extra=(*bus.extra, *extra)
+        )
+    raise BusConfigError(
+        f"mode {bus.mode!r} cannot be secured: peers would exchange data past the router's ACL; "
+        "use client (or router)"
+    )
