@@ -7,7 +7,7 @@ import threading
 import pytest
 
 from sim_crazyflie import SimFleet, VehicleSpec
-from tests.sim_crazyflie.ports import free_udp_port
+from tests.support.ports import free_udp_port
 
 
 @pytest.fixture

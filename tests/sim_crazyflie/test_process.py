@@ -15,7 +15,7 @@ import pytest
 
 from sim_crazyflie import SitlMocapClient
 from sim_crazyflie.cli import FleetFileError, load_fleet_file, main, parse_vehicle
-from tests.sim_crazyflie.ports import free_udp_port
+from tests.support.ports import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 
