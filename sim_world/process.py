@@ -75,7 +75,9 @@ class WorldConfig:
         start_timeout_s: longest wait for every agent to come alive before tick 0.
         bus: how to reach the bus. mode: ``sim`` or ``mocap``. mocap_type, mocap_host: the
             motion-capture source. tracking_lost_s: a pose older than this is not tracked.
-        state_rate_hz: ``mocap`` mode: states (poses) per second, between and at ticks.
+        state_rate_hz: free clock: states per second, between and at ticks (None: 100 Hz in
+            ``mocap`` mode, where a Crazyflie's estimator wants its pose that often; once per
+            tick in ``sim`` mode, where the drones move only at ticks, unless asked for).
     """
 
     scenario: str
@@ -88,7 +90,7 @@ class WorldConfig:
     mocap_type: str = "mock"
     mocap_host: str = ""
     tracking_lost_s: float = 0.3
-    state_rate_hz: float = 100.0
+    state_rate_hz: float | None = None
 
 
 class _Plans:
@@ -312,20 +314,34 @@ class WorldRun:
     def _free_plans(self, t0: float) -> dict[str, Plan]:
         """Wait until this tick's end on the wall clock; the latest plans then.
 
-        In ``mocap`` mode the world publishes the drones' poses meanwhile, at ``state_rate_hz``:
-        a Crazyflie's estimator wants its external position at 100 Hz or more, whatever the
-        planner's step.
+        Meanwhile the world publishes states at ``state_rate_hz``: in ``mocap`` mode the poses
+        as they come (a Crazyflie's estimator wants its external position at 100 Hz or more,
+        whatever the planner's step); in ``sim`` mode the drones part of the way along their
+        current commands.
         """
-        t_end = t0 + (self.tick + 1) * self.scenario.limits.dt_s
-        period = 1.0 / self.cfg.state_rate_hz
+        dt = self.scenario.limits.dt_s
+        t_start, t_end = t0 + self.tick * dt, t0 + (self.tick + 1) * dt
+        rate = self.cfg.state_rate_hz or (100.0 if self.mocap is not None else 0.0)
+        period = 1.0 / rate if rate > 0 else dt
+        x_tick = self.x.copy()
         while not self.stop.is_set():
             remaining = t_end - time.monotonic()
             if remaining <= 0:
                 break
             self.stop.wait(min(remaining, period))
-            if self.mocap is not None and time.monotonic() < t_end:
+            now = time.monotonic()
+            if rate <= 0 or now >= t_end:
+                continue
+            if self.mocap is not None:
                 self._read_poses()
-                self.pub.put(self._state())
+            else:
+                with self.plans.cond:
+                    plans = dict(self.plans.latest)
+                _, a, _ = step_drones(x_tick, plans, self.ids, self.tick, self.scenario)
+                self.x, self.v = x_tick + (now - t_start) * a, a
+            self.pub.put(self._state())
+        if self.mocap is None:
+            self.x = x_tick  # the tick's step starts from where the tick did
         with self.plans.cond:
             return dict(self.plans.latest)
 
@@ -492,7 +508,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--state-rate-hz",
         type=float,
         default=d.state_rate_hz,
-        help="mocap: publish the poses this often, whatever the planner's step",
+        help="free clock: publish states this often, whatever the planner's step "
+        "(default: 100 in mocap mode, once a tick in sim mode)",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
@@ -503,7 +520,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     if args.world_mode == "mocap" and args.clock == "lockstep":
         p.error("--clock lockstep waits for plans; real drones do not wait: use --clock free")
-    if not 1.0 <= args.state_rate_hz <= 1000.0:
+    if args.state_rate_hz is not None and not 1.0 <= args.state_rate_hz <= 1000.0:
         p.error(f"--state-rate-hz must be in 1..1000, got {args.state_rate_hz}")
     try:
         cfg = WorldConfig(

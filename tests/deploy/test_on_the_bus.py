@@ -17,7 +17,8 @@ from tests.support.crazyflies import factory
 
 
 def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):
-    bus.world("swap-gap", "--steps", "100000")
+    # A simulating world publishes its drones' positions between ticks too, at 100 Hz.
+    bus.world("swap-gap", "--steps", "100000", "--state-rate-hz", "100")
     bus.agent("cf1", "swap-gap", "--max-rate-hz", "20")
     bus.agent("cf2", "swap-gap", "--max-rate-hz", "20")
     bus.wait_status(
@@ -26,7 +27,7 @@ def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):
     fleet = parse_fleet(
         {
             "types": {"t": {}},
-            "safety": {"takeoff_duration_s": 0.5, "tracking_lost_s": 1.0},
+            "safety": {"takeoff_duration_s": 0.5},
             "robots": {
                 a: {
                     "uri": f"radio://0/80/2M/E7E7E7E70{i}",
