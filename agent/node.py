@@ -74,6 +74,7 @@ from bus_schemas.session import (
     bus_from_args,
     open_session,
 )
+from bus_schemas.supervision import Supervisor
 
 log = logging.getLogger("agent")
 LAND_SPEED_MPS = 0.5  # descent speed of `land` in simulation
@@ -607,6 +608,8 @@ def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
         tempfile.TemporaryDirectory(prefix=f"ibr-{cfg.id}-models-") as cache,
         open_session(cfg.bus) as session,
     ):
+        supervisor = Supervisor(session, stop, log, who=f"agent {cfg.id}")
+        supervisor.start()
         try:
             world = fetch_world_map(
                 session, timeout_s=cfg.map_timeout_s, stop=stop, bad=bad, log=log, who=cfg.id
@@ -620,7 +623,10 @@ def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
             node = AgentNode(cfg, session, world, settings, bad, Path(cache))
         except ValueError as e:  # the map's limits or weights are inconsistent
             raise AgentStartError(f"the world's map cannot be planned in: {e}") from None
-        node.run(stop)
+        try:
+            node.run(stop)
+        finally:
+            supervisor.close()
     # The session is closed: the receivers' recv() ends; join them before the interpreter
     # exits, which would otherwise tear them down inside Zenoh and abort the process.
     for r in node.receivers if node is not None else []:

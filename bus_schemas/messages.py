@@ -232,13 +232,19 @@ class DroneTelemetry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     battery_v: float | None = None
     link_rssi: float | None = None
     supervisor: int | None = None
+    rejected_poses: int = 0  # implausible motion-capture poses ignored (`bus_schemas.poses`)
 
 
 class DeployStatus(_Msg, kw_only=True):
-    """The Crazyflie bridge's periodic status."""
+    """The Crazyflie bridge's periodic status: each drone, and the world states it ignored
+    (stale by their stamp, out of order within the world's epoch) and the restarts it followed.
+    """
 
     stamp_ns: int
     drones: Annotated[list[DroneTelemetry], msgspec.Meta(max_length=MAX_AGENTS)]
+    stale_states: int = 0
+    out_of_order_states: int = 0
+    world_restarts: int = 0
 
 
 CommandKind = Literal[

@@ -12,7 +12,9 @@
 
 SCENARIO is a shipped scenario's name (``coordinator scenarios`` lists them) or a TOML file.
 Exit codes of `launch`: 0 the run completed (whatever its outcome; read ``success``), 2 bad
-input, 130 interrupted (Ctrl-C). The operator commands' codes are in `coordinator.opscli`.
+input, 3 a part the run needs died (the world): the summary covers what was flown and its
+``end_reason`` says when, 130 interrupted (Ctrl-C). The operator commands' codes are in
+`coordinator.opscli`.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from scenario.files import ScenarioError, load_scenario, shipped_scenarios
 
 EXIT_OK = 0
 EXIT_USAGE = 2
+EXIT_PART_LOST = 3  # a process the run needs (the world) died; the summary covers what was flown
 EXIT_INTERRUPTED = 130
 OPS = (
     "status",
@@ -152,7 +155,7 @@ def launch(cfg: LaunchConfig) -> int:
         print(format_summary(summary))
         if cfg.plot is not None:
             print(f"plot written to {cfg.plot}")
-    return EXIT_OK
+    return EXIT_PART_LOST if summary.get("part_lost") else EXIT_OK
 
 
 def run_bus(endpoint: str) -> int:

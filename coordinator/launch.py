@@ -33,6 +33,7 @@ from bus_schemas.session import (
     open_session,
     router_config,
 )
+from bus_schemas.supervision import die_with_parent, launched_env
 from coordinator.summary import summarize
 from scenario.files import Scenario
 
@@ -187,7 +188,8 @@ class _Team:
                     stdout=self.logs[name] if name in READY else subprocess.DEVNULL,
                     stderr=self.logs[name],
                     stdin=subprocess.DEVNULL,
-                    env=_child_env(),
+                    env=launched_env(_child_env()),
+                    preexec_fn=die_with_parent,  # the team goes with its launcher
                 )
                 if name in READY:
                     self._wait_ready(name, READY[name], 20.0)
@@ -226,17 +228,52 @@ class _Team:
             f.close()
 
 
-def _follow(router, world: subprocess.Popen, run: DistributedRun, stop: threading.Event) -> None:
-    """Show the world's ticks as a progress bar until the world exits or ``stop`` is set."""
-    ticks = {"tick": 0}
+class _Watch:
+    """What the launcher sees of the world's states: the progress bar's tick, and each tick's
+    first state, from which a run whose world died is summarised as far as it went."""
 
-    def on_state(sample) -> None:
+    def __init__(self) -> None:
+        self.tick = 0
+        self.first: dict[int, WorldState] = {}
+        self.lock = threading.Lock()
+
+    def on_state(self, sample) -> None:
         try:
-            ticks["tick"] = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE).tick
+            st = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
         except SchemaError:
-            pass
+            return
+        with self.lock:
+            self.tick = st.tick
+            self.first.setdefault(st.tick, st)
 
-    sub = router.declare_subscriber(keys.WORLD_STATE, on_state)
+    def record(self, ids: list[str], dt_s: float, reason: str) -> dict[str, Any]:
+        """A run record (as the world writes it) from the states seen."""
+        with self.lock:
+            states = [self.first[t] for t in sorted(self.first)]
+        pos = np.array(
+            [[next(d.position for d in st.drones if d.id == a) for a in ids] for st in states]
+        ).reshape(-1, len(ids), 3)
+        reached = [
+            next((st.tick for st in states for d in st.drones if d.id == a and d.reached), -1)
+            for a in ids
+        ]
+        steps = max(len(pos) - 1, 0)
+        return {
+            "steps": steps,
+            "reason": reason,
+            "positions": pos.tolist(),
+            "actions": (np.diff(pos, axis=0) / dt_s).tolist(),
+            "ess": np.zeros((steps, len(ids))).tolist(),
+            "reached_step": reached,
+            "lost_at_step": {},
+            "bad_messages": {},
+        }
+
+
+def _follow(router, world: subprocess.Popen, run: DistributedRun, stop: threading.Event) -> _Watch:
+    """Show the world's ticks as a progress bar until the world exits or ``stop`` is set."""
+    watch = _Watch()
+    sub = router.declare_subscriber(keys.WORLD_STATE, watch.on_state)
     s = run.scenario
     bar = tqdm(
         total=s.episode.steps,
@@ -248,12 +285,13 @@ def _follow(router, world: subprocess.Popen, run: DistributedRun, stop: threadin
     )
     shown = 0
     while world.poll() is None and not stop.is_set():
-        if ticks["tick"] > shown:
-            bar.update(ticks["tick"] - shown)
-            shown = ticks["tick"]
+        if watch.tick > shown:
+            bar.update(watch.tick - shown)
+            shown = watch.tick
         stop.wait(0.05)
     bar.close()
     sub.undeclare()
+    return watch
 
 
 def run_distributed(
@@ -261,8 +299,11 @@ def run_distributed(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Launch the world and one agent process per drone; return (run record, summary).
 
+    A world that dies mid-run ends it: the summary covers the ticks the launcher saw, its
+    ``end_reason`` says so and ``part_lost`` names the world.
+
     Raises:
-        LaunchError: the bus cannot be opened, or the world fails.
+        LaunchError: the bus cannot be opened, or the world fails to start.
         KeyboardInterrupt: ``stop`` was set; every child has been stopped.
     """
     s = run.scenario
@@ -286,7 +327,7 @@ def run_distributed(
             team = _Team(child_commands(run, tmpdir), tmpdir)
             try:
                 world = team.procs["world"]
-                _follow(router, world, run, stop)
+                watch = _follow(router, world, run, stop)
                 if stop.is_set():
                     raise KeyboardInterrupt
                 # Landing and the links' settling take up to about 8 s after the world ends.
@@ -296,10 +337,16 @@ def run_distributed(
                 if recorder is not None:
                     recorder.close()
             wall = time.monotonic() - t0
+            part_lost = ""
             if world.returncode != 0 or not record_path.exists():
-                tail = team.log_tail("world", 2000)
-                raise LaunchError(f"sim-world exited with code {world.returncode}:\n{tail}")
-            record = json.loads(record_path.read_text())
+                if not watch.first:  # it never ran: an error of its start, with its reason
+                    tail = team.log_tail("world", 2000)
+                    raise LaunchError(f"sim-world exited with code {world.returncode}:\n{tail}")
+                part_lost = "world"
+                reason = f"world lost at tick {watch.tick} (exit code {world.returncode})"
+                record = watch.record(s.ids, s.limits.dt_s, reason)
+            else:
+                record = json.loads(record_path.read_text())
             agent_errors = {
                 a: team.log_tail(a, 1000)
                 for a in s.ids
@@ -316,6 +363,7 @@ def run_distributed(
     airborne = None if flight is None else airborne_mask(flight, s.ids, result.steps)
     summary = summarize(s, result, mode=run.mode, wall_time_s=wall, airborne=airborne)
     summary["end_reason"] = record["reason"]
+    summary["part_lost"] = part_lost
     summary["lost_agents"] = record["lost_at_step"]
     summary["world_bad_messages"] = record["bad_messages"]
     summary["agent_errors"] = agent_errors

@@ -152,9 +152,20 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
                 "battery_v": f.battery_v,
                 "link_rssi": f.link_rssi,
                 "supervisor": f.supervisor,
+                "rejected_poses": f.rejected_poses,
             }
         rows.append(row)
+    bridge = (
+        None
+        if deploy is None
+        else {
+            "stale_states": deploy.stale_states,
+            "out_of_order_states": deploy.out_of_order_states,
+            "world_restarts": deploy.world_restarts,
+        }
+    )
     return {
+        "deploy": bridge,
         "world": None
         if world is None
         else {
@@ -206,8 +217,15 @@ def format_status(snap: dict[str, Any]) -> str:
             lines.append(
                 f"{'':<8} crazyflie: {fl['phase']}, {fl['action']} ({fl['reason']}), "
                 f"battery {f(fl['battery_v'], '.2f')} V, rssi {f(fl['link_rssi'], 'g')}, "
-                f"supervisor {f(fl['supervisor'], 'd')}"
+                f"supervisor {f(fl['supervisor'], 'd')}, rejected poses {fl['rejected_poses']}"
             )
+    d = snap.get("deploy")
+    if d is not None:
+        lines.append(
+            f"deploy: world states ignored: {d['stale_states']} stale, "
+            f"{d['out_of_order_states']} out of order; world restarts followed: "
+            f"{d['world_restarts']}"
+        )
     return "\n".join(lines)
 
 

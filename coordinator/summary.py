@@ -99,4 +99,6 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"{len(summary['agents'])} agents reached their goals, "
         f"{summary['collisions_total']} collision steps",
     ]
+    if summary.get("end_reason"):
+        lines.append(f"ended: {summary['end_reason']}")
     return "\n".join(lines)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bus_schemas.poses import PoseGate
 from deploy.fleet import DroneConfig, Fleet
 from deploy.safety import Action, DroneView, decide
 
@@ -186,6 +187,7 @@ def connect_fleet(
 @dataclass
 class _Drone:
     link: DroneLink
+    gate: PoseGate
     phase: str = "ground"  # ground, takeoff, flying, landing, landed, stopped
     phase_since: float = 0.0
     position: np.ndarray | None = None
@@ -234,7 +236,14 @@ class Bridge:
     ) -> None:
         self.fleet, self.bounds, self.safety = fleet, bounds, fleet.safety
         # In the fleet file's order, whatever order the links opened in.
-        self.drones = {d.id: _Drone(link=links[d.id]) for d in fleet.drones if d.id in links}
+        self.drones = {
+            d.id: _Drone(
+                link=links[d.id],
+                gate=PoseGate(d.max_speed_mps, d.max_accel_mps2, fleet.safety.tracking_lost_s),
+            )
+            for d in fleet.drones
+            if d.id in links
+        }
         self.clock = clock
         self.lock = threading.RLock()
         self.world_done = ""  # the world's end reason, once it has ended
@@ -247,15 +256,27 @@ class Bridge:
         self.close()
 
     # --- inputs ------------------------------------------------------------------------------
-    def on_pose(self, drone: str, p: np.ndarray, now: float) -> None:
+    def on_pose(self, drone: str, p: np.ndarray, now: float) -> bool:
+        """A motion-capture pose [m]: if plausible (`PoseGate`), it becomes the drone's position
+        and goes to it as its external position. Returns whether it was taken."""
         d = self.drones.get(drone)
         if d is None:
-            return
+            return False
         with self.lock:
+            if not d.gate.check(p, now):
+                if d.gate.rejected <= 3 or d.gate.rejected % 100 == 0:
+                    log.warning(
+                        "%s: implausible pose #%d ignored: %s",
+                        drone,
+                        d.gate.rejected,
+                        d.gate.reason,
+                    )
+                return False
             d.position, d.last_pose = np.asarray(p, dtype=np.float64), now
             if d.phase in DONE:
-                return
+                return True
         self._guarded(drone, d, lambda: d.link.extpos(d.position), now)
+        return True
 
     def on_plan(
         self,
@@ -348,6 +369,7 @@ class Bridge:
                     "battery_v": d.battery_v,
                     "link_rssi": d.link_rssi,
                     "supervisor": d.supervisor,
+                    "rejected_poses": d.gate.rejected,
                 }
                 for k, d in self.drones.items()
             ]
@@ -366,6 +388,7 @@ class Bridge:
                     "setpoint_rate_hz": round(d.setpoints / d.flying_s, 2) if d.flying_s else 0.0,
                     "max_tracking_error_m": round(d.max_tracking_error_m, 4),
                     "airborne_ticks": d.airborne_ticks,
+                    "rejected_poses": d.gate.rejected,
                     "error": d.error,
                 }
                 for k, d in self.drones.items()

@@ -38,6 +38,7 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
+from bus_schemas.poses import StateOrder
 from bus_schemas.process import (
     BadMessages,
     WorldMapUnavailableError,
@@ -48,6 +49,7 @@ from bus_schemas.process import (
     stop_on_signals,
 )
 from bus_schemas.session import BusConfigError, add_bus_arguments, bus_from_args, open_session
+from bus_schemas.supervision import Supervisor
 from deploy.bridge import Bridge, LinkError, LinkFactory, cflib_factory, connect_fleet
 from deploy.fleet import Fleet, FleetError, load_fleet
 
@@ -59,6 +61,8 @@ MAP_WAIT_S = 60.0  # for the world, which a team started together may bring up a
 def check(fleet: Fleet, timeout_s: float) -> int:
     """Print what `fly` would do and try each enabled link; 0 if every link answered."""
     print(f"{fleet.source}: {len(fleet.drones)} drones, {len(fleet.enabled)} enabled")
+    if fleet.ignored:
+        print(f"  ignored (Crazyswarm2 only): {', '.join(fleet.ignored)}")
     s = fleet.safety
     print(
         f"  take off to {s.takeoff_height_m} m in {s.takeoff_duration_s} s; "
@@ -96,6 +100,7 @@ class _FlightBus:
         import zenoh
 
         self.bridge, self.horizon, self.bad = bridge, horizon, bad
+        self.order = StateOrder(max_age_s=bridge.safety.tracking_lost_s)
         self._subs = [
             session.declare_subscriber(keys.WORLD_STATE, self._guard(self.on_state)),
             session.declare_subscriber(keys.ALL_PLANS, self._guard(self.on_plan)),
@@ -126,6 +131,9 @@ class _FlightBus:
             st = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
         except SchemaError as e:
             self.bad.add(e.kind, "world", str(e))
+            return
+        why = self.order.check(st.epoch, st.seq, st.stamp_ns, time.time_ns())
+        if why:  # counted in the deploy status; a restart (a new epoch) is followed
             return
         now = time.monotonic()
         self.bridge.on_tick(st.tick)
@@ -180,7 +188,14 @@ class _FlightBus:
     def _publish_status(self) -> None:
         while not self._done.wait(0.5):
             drones = [DroneTelemetry(**d) for d in self.bridge.status()]
-            self.status_pub.put(encode(DeployStatus(stamp_ns=time.time_ns(), drones=drones)))
+            msg = DeployStatus(
+                stamp_ns=time.time_ns(),
+                drones=drones,
+                stale_states=self.order.stale,
+                out_of_order_states=self.order.out_of_order + self.order.foreign,
+                world_restarts=self.order.restarts,
+            )
+            self.status_pub.put(encode(msg))
 
     def close(self) -> None:
         """Stop publishing and give up the token (before the session closes)."""
@@ -222,27 +237,41 @@ def fly(
     """
     bad = BadMessages(log)
     with open_session(bus) as session:
+        supervisor = Supervisor(session, stop, log, who="deploy")  # a lost bus lands the drones
+        supervisor.start()
         try:
-            world = fetch_world_map(
-                session, timeout_s=map_timeout_s, stop=stop, bad=bad, log=log, who="deploy"
-            )
-        except WorldMapUnavailableError as e:
-            if stop.is_set():
-                return 0
-            print(f"deploy: error: {e}", file=sys.stderr)
-            return 1
-        links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
-        with Bridge(fleet, links, world.bounds) as bridge:  # lands, then closes, on any exit
-            flight_bus = _FlightBus(session, bridge, world.horizon_steps, bad)
             try:
-                code = _flight(bridge, stop)
-            finally:
-                bridge.finish()
-                flight_bus.close()
+                world = fetch_world_map(
+                    session, timeout_s=map_timeout_s, stop=stop, bad=bad, log=log, who="deploy"
+                )
+            except WorldMapUnavailableError as e:
+                if stop.is_set():
+                    return 0
+                print(f"deploy: error: {e}", file=sys.stderr)
+                return 1
+            links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
+            with Bridge(fleet, links, world.bounds) as bridge:  # lands, then closes, on any exit
+                flight_bus = _FlightBus(session, bridge, world.horizon_steps, bad)
+                try:
+                    code = _flight(bridge, stop)
+                finally:
+                    bridge.finish()
+                    flight_bus.close()
+        finally:
+            supervisor.close()
         summary = bridge.summary()
     print(format_flight(summary))
     if summary_path is not None:
-        summary_path.write_text(json.dumps({"drones": summary, "bad_messages": bad.snapshot()}))
+        order = flight_bus.order
+        states = {
+            "stale": order.stale,
+            "out_of_order": order.out_of_order,
+            "foreign": order.foreign,
+            "world_restarts": order.restarts,
+        }
+        summary_path.write_text(
+            json.dumps({"drones": summary, "states": states, "bad_messages": bad.snapshot()})
+        )
     return code
 
 

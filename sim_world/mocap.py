@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -36,11 +37,12 @@ class PoseSource(Protocol):
 class MotionCaptureSource:
     """Reads rigid bodies through the `motioncapture` library on its own thread."""
 
-    def __init__(self, kind: str, host: str) -> None:
+    def __init__(self, kind: str, host: str, args: dict[str, str] | None = None) -> None:
         import motioncapture
 
-        try:
+        if args is None:
             args = {"rigid_bodies": host} if kind == "mock" else {"hostname": host}
+        try:
             self._mc = motioncapture.connect(kind, args)
         except Exception as e:  # the library raises RuntimeError and others
             raise MocapError(f"--mocap-type {kind}: cannot connect to {host!r} ({e})") from None
@@ -75,12 +77,21 @@ class MotionCaptureSource:
             return dict(self.poses)
 
 
-def open_pose_source(kind: str, host: str) -> PoseSource:
-    """The pose source of ``--mocap-type kind --mocap-host host``.
+def open_pose_source(kind: str, host: str, config: Path | None = None) -> PoseSource:
+    """The pose source of ``--mocap-type kind --mocap-host host``, or of a Crazyswarm2
+    ``motion_capture.yaml`` (``--mocap-config``: its ``type`` and ``hostname``).
 
     Raises:
         MocapError: the source cannot be opened.
     """
+    if config is not None:
+        from sim_world.mocap_config import MocapConfigError, load_mocap_config
+
+        try:
+            cfg = load_mocap_config(config)
+        except MocapConfigError as e:
+            raise MocapError(f"--mocap-config: {e}") from None
+        return MotionCaptureSource(cfg.backend, cfg.hostname, cfg.connect_args())
     if kind == "sitl":
         from sim_crazyflie.mocap import DEFAULT_PORT, SitlMocapClient
 

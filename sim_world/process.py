@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import secrets
 import sys
 import threading
@@ -41,6 +42,7 @@ from bus_schemas.messages import (
     WorldState,
     encode,
 )
+from bus_schemas.poses import DEFAULT_MAX_ACCEL_MPS2, DEFAULT_MAX_SPEED_MPS, PoseGate
 from bus_schemas.process import (
     BadMessages,
     Receiver,
@@ -56,6 +58,7 @@ from bus_schemas.session import (
     bus_from_args,
     open_session,
 )
+from bus_schemas.supervision import Supervisor
 from scenario.files import Scenario, ScenarioError, load_scenario
 from scenario.groundtruth import World
 from scenario.worldmap import world_map
@@ -74,7 +77,9 @@ class WorldConfig:
         deadline_s: lockstep: longest wait for the agents' plans of one tick.
         start_timeout_s: longest wait for every agent to come alive before tick 0.
         bus: how to reach the bus. mode: ``sim`` or ``mocap``. mocap_type, mocap_host: the
-            motion-capture source. tracking_lost_s: a pose older than this is not tracked.
+            motion-capture source, or mocap_config: a Crazyswarm2 ``motion_capture.yaml``.
+        tracking_lost_s: a pose older than this is not tracked.
+        max_speed_mps, max_accel_mps2: ``mocap`` mode: a pose implying more is a glitch.
         state_rate_hz: free clock: states per second, between and at ticks (None: 100 Hz in
             ``mocap`` mode, where a Crazyflie's estimator wants its pose that often; once per
             tick in ``sim`` mode, where the drones move only at ticks, unless asked for).
@@ -89,8 +94,11 @@ class WorldConfig:
     mode: str = "sim"
     mocap_type: str = "mock"
     mocap_host: str = ""
+    mocap_config: Path | None = None
     tracking_lost_s: float = 0.3
     state_rate_hz: float | None = None
+    max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
+    max_accel_mps2: float = DEFAULT_MAX_ACCEL_MPS2
 
 
 class _Plans:
@@ -189,6 +197,11 @@ class WorldRun:
         self.seq = 0
         self.mocap: PoseSource | None = None
         self._last_read = time.monotonic()
+        self.gates = {
+            a: PoseGate(cfg.max_speed_mps, cfg.max_accel_mps2, cfg.tracking_lost_s)
+            for a in self.ids
+        }
+        self._pose_t: dict[str, float] = {}
 
     # --- the bus -------------------------------------------------------------------------------
     def _serve_map(self, query) -> None:
@@ -346,15 +359,23 @@ class WorldRun:
             return dict(self.plans.latest)
 
     def _read_poses(self) -> None:
-        """The drones' positions, velocities and tracking, from the motion-capture source."""
+        """The drones' positions, velocities and tracking, from the motion-capture source.
+
+        Each new pose passes its drone's `PoseGate` first: a marker swap or a jump is dropped
+        (and counted) before any agent plans on it; the drone keeps its last good pose and
+        loses its track if no good one comes within ``tracking_lost_s``.
+        """
         assert self.mocap is not None
         poses, now = self.mocap.snapshot(), time.monotonic()
         x_new = self.x.copy()
         for i, a in enumerate(self.ids):
             p = poses.get(a)
-            self.tracked[i] = p is not None and now - p[1] <= self.cfg.tracking_lost_s
-            if p is not None:
-                x_new[i] = p[0]
+            if p is not None and p[1] != self._pose_t.get(a):
+                self._pose_t[a] = p[1]
+                if self.gates[a].check(p[0], p[1]):
+                    x_new[i] = p[0]
+            good = self.gates[a].last_t
+            self.tracked[i] = good is not None and now - good <= self.cfg.tracking_lost_s
         self.v = (x_new - self.x) / max(now - self._last_read, 1e-3)
         self.x, self._last_read = x_new, now
 
@@ -391,11 +412,13 @@ class WorldRun:
         cfg, ep = self.cfg, self.scenario.episode
         reason = "stopped"
         with open_session(cfg.bus) as session:
+            supervisor = Supervisor(session, self.stop, log, who="sim-world")
+            supervisor.start()
             self._declare(session)
             self._wait_for_agents()
             try:
                 if cfg.mode == "mocap":
-                    self.mocap = open_pose_source(cfg.mocap_type, cfg.mocap_host)
+                    self.mocap = open_pose_source(cfg.mocap_type, cfg.mocap_host, cfg.mocap_config)
                     self._wait_for_poses()
                 traj, acts, ess_log = [self.x.copy()], [], []
                 seen_alive = self.alive.snapshot()
@@ -428,8 +451,11 @@ class WorldRun:
             finally:
                 if self.mocap is not None:
                     self.mocap.close()
+            supervisor.close()
             if self.estop.is_set():
                 reason = "emergency stop"
+            elif supervisor.reason:
+                reason = f"stopped at tick {self.tick}: {supervisor.reason}"
             elif self.stop.is_set():
                 reason = "interrupted"
             self.pub.put(self._state(done=True, why=reason))
@@ -448,6 +474,7 @@ class WorldRun:
             "ess": ess_log,
             "reached_step": self.reached.tolist(),
             "lost_at_step": self.lost_at,
+            "rejected_poses": {a: g.rejected for a, g in self.gates.items() if g.rejected},
             "bad_messages": self.bad.snapshot(),
             "wall_time_s": time.monotonic() - t0,
         }
@@ -499,6 +526,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="backend host, or for mock its rigid bodies: 'cf1(x,y,z,qx,qy,qz,qw);...'",
     )
     p.add_argument(
+        "--mocap-config",
+        type=Path,
+        metavar="YAML",
+        help="mocap: Crazyswarm2's motion_capture.yaml (type, hostname; docs/crazyswarm2.md)",
+    )
+    p.add_argument(
         "--tracking-lost-s",
         type=float,
         default=d.tracking_lost_s,
@@ -511,6 +544,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="free clock: publish states this often, whatever the planner's step "
         "(default: 100 in mocap mode, once a tick in sim mode)",
     )
+    p.add_argument(
+        "--max-speed-mps",
+        type=float,
+        default=d.max_speed_mps,
+        help="mocap: a pose implying a faster drone is dropped as a glitch",
+    )
+    p.add_argument(
+        "--max-accel-mps2",
+        type=float,
+        default=d.max_accel_mps2,
+        help="mocap: likewise for the acceleration",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
     add_bus_arguments(p)
     args = p.parse_args(argv)
@@ -518,8 +563,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s sim-world %(levelname)s %(message)s",
     )
+    if args.mocap_config is not None and not args.mocap_config.is_file():
+        p.error(f"--mocap-config: {args.mocap_config}: no such file")
     if args.world_mode == "mocap" and args.clock == "lockstep":
         p.error("--clock lockstep waits for plans; real drones do not wait: use --clock free")
+    for flag, value in (
+        ("--max-speed-mps", args.max_speed_mps),
+        ("--max-accel-mps2", args.max_accel_mps2),
+    ):
+        if not (math.isfinite(value) and value > 0):
+            p.error(f"{flag} must be a finite number > 0, got {value}")
     if args.state_rate_hz is not None and not 1.0 <= args.state_rate_hz <= 1000.0:
         p.error(f"--state-rate-hz must be in 1..1000, got {args.state_rate_hz}")
     try:
@@ -533,8 +586,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             mode=args.world_mode,
             mocap_type=args.mocap_type,
             mocap_host=args.mocap_host,
+            mocap_config=args.mocap_config,
             tracking_lost_s=args.tracking_lost_s,
             state_rate_hz=args.state_rate_hz,
+            max_speed_mps=args.max_speed_mps,
+            max_accel_mps2=args.max_accel_mps2,
         )
         scenario = load_scenario(cfg.scenario).with_overrides(
             steps=args.steps,

@@ -75,7 +75,8 @@ the concave-looking ``h`` climbs without overshooting. Typically 2 to 4 passes.
   spent. ``beta_max`` is returned: the constraint is slack, so its multiplier ``1 / beta`` is 0
   (KKT), and it is the limit of nearly equal utilities, whose root runs off to ``beta_max``.
   The weights, and so the update, are the same whatever beta is.
-- NaN or infinite utilities are refused with a ValueError before the kernel runs.
+- NaN or infinite utilities are refused with a ValueError before the root find starts (the
+  kernel's first pass over U checks them and returns at once; nothing else is computed).
 
 **The range.** ``beta`` means something only against the scale of U (docs/planner.md,
 `agent.planner.utility`): with the default weights the samples of one update differ by tens of
@@ -111,10 +112,11 @@ MAX_BUDGET_BITS = 64.0
 """No D a computer can hold spends more: ``log2 D <= 64``."""
 
 _LN2 = math.log(2.0)
-_EXP_CUTOFF = -40.0  # exp(-40) = 4e-18: a sample this far below the best adds nothing to sums >= 1
+# Samples more than 40 nats below the best one (weight ratio exp(-40) = 4e-18) add nothing to
+# sums that are >= 1 (the best sample adds exactly 1): their exponential is taken as 0.
+_EXP_CUTOFF = -40.0
 
-# Status codes of the kernel.
-CONVERGED, AT_BETA_MIN, AT_BETA_MAX, NO_SPREAD, MAX_ITERATIONS = 0, 1, 2, 3, 4
+CONVERGED, AT_BETA_MIN, AT_BETA_MAX, NO_SPREAD, MAX_ITERATIONS, NOT_FINITE = 0, 1, 2, 3, 4, 5
 _LIMIT = {
     CONVERGED: "",
     AT_BETA_MIN: "beta_min",
@@ -133,6 +135,8 @@ def check_budget(bits: float, name: str = "budget_bits") -> float:
     Raises:
         ValueError: naming the parameter and what arrived.
     """
+    if type(bits) is float and 0.0 <= bits <= MAX_BUDGET_BITS:  # the common case, fast
+        return bits
     if isinstance(bits, bool) or not isinstance(bits, int | float | np.integer | np.floating):
         raise ValueError(f"{name} must be a number of bits, got {bits!r}")
     b = float(bits)
@@ -174,18 +178,64 @@ def kl_bits(w: np.ndarray) -> float:
         The estimate in bits, in ``[0, log2 D]``.
     """
     w = np.asarray(w, dtype=np.float64)
+    if w.ndim != 1 or w.shape[0] < 1:
+        raise ValueError(f"kl_bits: w must be a non-empty (D,) array, got shape {w.shape}")
     D = w.shape[0]
     p = w[w > 0]
     kl = float(np.dot(p, np.log(D * p))) / _LN2
     return min(max(kl, 0.0), math.log2(D))
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+# 1/k! for k = 15 .. 0: the Taylor series of exp, evaluated by Horner's rule in `_exp_tail`.
+_C15, _C14, _C13, _C12, _C11, _C10, _C9, _C8, _C7, _C6, _C5, _C4, _C3, _C2, _C1, _C0 = (
+    1.0 / math.factorial(k) for k in range(15, -1, -1)
+)
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _exp_tail(x):
+    """``exp(x)`` for ``x <= 0``, as ``exp(x / 64)^64``; 0 below ``_EXP_CUTOFF``.
+
+    Only multiplies and adds, so the loop over the samples vectorises (libm's exp does not, and
+    it was two thirds of the root find's time). ``x / 64`` lies in ``[-0.625, 0]``, where the
+    degree-15 Taylor polynomial is exact to 3e-17; the six squarings multiply the relative error
+    by 64: measured max 1.7e-14 on ``[-40, 0]``.
+    """
+    y = max(x, _EXP_CUTOFF) * 0.015625
+    p = _C15
+    p = p * y + _C14
+    p = p * y + _C13
+    p = p * y + _C12
+    p = p * y + _C11
+    p = p * y + _C10
+    p = p * y + _C9
+    p = p * y + _C8
+    p = p * y + _C7
+    p = p * y + _C6
+    p = p * y + _C5
+    p = p * y + _C4
+    p = p * y + _C3
+    p = p * y + _C2
+    p = p * y + _C1
+    p = p * y + _C0
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    return p if x > _EXP_CUTOFF else 0.0
+
+
+@nb.njit(cache=True, fastmath=True, nogil=True, error_model="numpy")
 def _tilt(U, U_max, beta):
     """KL [nats] of the weights ``exp(beta U)`` from uniform, and their variance of U.
 
-    One pass over the (D,) utilities U, shifted by their maximum so that every exponent is <= 0.
-    Returns ``(f, Var_w(U))`` with ``f = beta E_w[U] - ln mean exp(beta U)``.
+    One pass over the (D,) finite utilities U, shifted by their maximum so that every exponent
+    is <= 0 and the best sample adds exactly 1 to ``S``.
+
+    Returns:
+        ``(f, Var_w(U))`` with ``f = beta E_w[U] - ln mean exp(beta U)``, clipped at 0.
     """
     D = U.shape[0]
     S = 0.0
@@ -193,12 +243,10 @@ def _tilt(U, U_max, beta):
     S2 = 0.0
     for d in range(D):
         u = U[d] - U_max
-        x = beta * u
-        if x > _EXP_CUTOFF:
-            e = np.exp(x)  # Eq. 5: w_d ∝ exp(beta U_d)
-            S += e
-            S1 += e * u
-            S2 += e * u * u
+        e = _exp_tail(beta * u)  # Eq. 5: w_d = e / S
+        S += e
+        S1 += e * u
+        S2 += e * u * u
     m1 = S1 / S
     var = max(S2 / S - m1 * m1, 0.0)
     f = beta * m1 - np.log(S / D)  # sum_d w_d ln(D w_d)
@@ -210,7 +258,8 @@ def _solve(U, K, beta_min, beta_max, beta_init, rtol, max_iter):
     """Find beta in [beta_min, beta_max] with KL_hat(beta) = K nats (see the module docstring).
 
     Args:
-        U: (D,) finite utilities, read in place. K: budget [nats], >= 0.
+        U: (D,) float64 utilities, read in place (any NaN or inf: status NOT_FINITE, nothing
+            else done). K: budget [nats], >= 0.
         beta_init: first iterate, or <= 0 for the second-order guess.
 
     Returns:
@@ -220,7 +269,9 @@ def _solve(U, K, beta_min, beta_max, beta_init, rtol, max_iter):
     D = U.shape[0]
     U_max = U[0]
     U_min = U[0]
-    for d in range(D):
+    for d in range(D):  # the refusal of NaN and inf happens here, before any iteration
+        if not np.isfinite(U[d]):
+            return np.nan, np.nan, 0, NOT_FINITE
         U_max = max(U_max, U[d])
         U_min = min(U_min, U[d])
     if K <= 0.0:
@@ -242,7 +293,7 @@ def _solve(U, K, beta_min, beta_max, beta_init, rtol, max_iter):
         var_q = max(s2 / D - (s1 / D) ** 2, 1e-300)
         t = 0.5 * np.log(2.0 * K / var_q)
     lnK = np.log(K)
-    if lnK >= np.log(D):  # no weights spend more than ln D: go straight to the top
+    if K >= np.log(D):  # no weights spend more than ln D: go straight to the top
         t = t_max
     t = min(max(t, t_min), t_max)
     lo, hi = t_min, t_max  # the bracket; its ends count only once evaluated
@@ -251,7 +302,7 @@ def _solve(U, K, beta_min, beta_max, beta_init, rtol, max_iter):
     best_t, best_f, best_err = t, 0.0, np.inf
     h_prev = np.inf
     for it in range(max_iter):
-        beta = np.exp(t)
+        beta = beta_max if t >= t_max else (beta_min if t <= t_min else np.exp(t))
         f, var = _tilt(U, U_max, beta)
         if abs(f - K) <= rtol * K:
             return beta, f, it + 1, CONVERGED
@@ -281,19 +332,25 @@ def _solve(U, K, beta_min, beta_max, beta_init, rtol, max_iter):
         elif slow:
             t_new = 0.5 * (lo + hi)
         t = t_new
-    return np.exp(best_t), best_f, max_iter, MAX_ITERATIONS
+    return min(max(np.exp(best_t), beta_min), beta_max), best_f, max_iter, MAX_ITERATIONS
 
 
-def _check_utilities(U: np.ndarray) -> np.ndarray:
+def _as_utilities(U: np.ndarray) -> np.ndarray:
     U = np.ascontiguousarray(U, dtype=np.float64)
     if U.ndim != 1 or U.shape[0] < 1:
         raise ValueError(f"utilities must be a non-empty (D,) array, got shape {U.shape}")
-    if not np.isfinite(U).all():
+    return U
+
+
+def _run(U: np.ndarray, K: float, lo: float, hi: float, b0: float, rtol: float, max_iter: int):
+    """The kernel, with its refusal of non-finite utilities turned into a ValueError."""
+    beta, f, passes, status = _solve(U, K, lo, hi, b0, rtol, max_iter)
+    if status == NOT_FINITE:
         bad = int(np.count_nonzero(~np.isfinite(U)))
         raise ValueError(
             f"utilities must be finite, got {bad} NaN or infinite of {U.shape[0]} samples"
         )
-    return U
+    return float(beta), float(f) / _LN2, int(passes), int(status)
 
 
 def _check_options(
@@ -345,8 +402,8 @@ def beta_for_budget(
         ValueError: a bad budget, range or option, or NaN / infinite utilities.
     """
     K, lo, hi, b0 = _check_options(budget_bits, beta_min, beta_max, beta_init, rtol, max_iter)
-    beta, f, _, _ = _solve(_check_utilities(U), K, lo, hi, b0, rtol, max_iter)
-    return float(beta), float(f) / _LN2
+    beta, kl, _, _ = _run(_as_utilities(U), K, lo, hi, b0, rtol, max_iter)
+    return beta, kl
 
 
 @dataclass(frozen=True)
@@ -410,7 +467,8 @@ def best_response_with_budget(
     The D utilities are computed once; only the weights depend on beta, so the root find
     (`beta_for_budget`) reuses them, and the mean update is `best_response`'s. With
     ``beta_min == beta_max == b`` the result equals ``best_response(..., beta=b, ...)`` bit for
-    bit (same draws from ``rng``).
+    bit (same draws from ``rng``). Only the residual mean (`best_response`'s default) is
+    offered: ``literal`` is a measurement mode of `best_response` (docs/informed-prior.md).
 
     Args:
         A_bar: (H, 3) current mean [m/s].
@@ -429,7 +487,7 @@ def best_response_with_budget(
     H = A_bar.shape[0]
     dA = prior.perturbations(rng, D, H)
     U = sample_utilities(A_bar, dA, problem, prior)  # Algorithm 1 l.8-16, once
-    beta, f, passes, status = _solve(_check_utilities(U), K, lo, hi, b0, rtol, max_iter)
+    beta, kl, passes, status = _run(U, K, lo, hi, b0, rtol, max_iter)
     w, ess = importance_weights(U, beta)  # Eq. 5
     new = residual_mean_update(A_bar, dA, w, mean_bound_mps(prior, problem))
     return BudgetResponseResult(
@@ -437,8 +495,8 @@ def best_response_with_budget(
         utilities=U,
         weights=w,
         ess=ess,
-        beta=float(beta),
-        kl_bits=float(f) / _LN2,
-        passes=int(passes),
-        limit=_LIMIT[int(status)],
+        beta=beta,
+        kl_bits=kl,
+        passes=passes,
+        limit=_LIMIT[status],
     )

@@ -95,7 +95,7 @@ def test_streaming_runs_at_the_configured_rate():
         assert b.summary()[name]["landed"] and b.summary()[name]["took_off"]
 
 
-def test_hover_on_a_stale_plan_land_on_lost_tracking_estop_on_geofence_and_command():
+def test_hover_on_a_stale_plan_land_on_lost_tracking_and_estop_on_command():
     b, made = flying_bridge(2, takeoff_duration_s=0.01)
     for name in ("cf1", "cf2"):
         b.on_plan(name, np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
@@ -108,15 +108,12 @@ def test_hover_on_a_stale_plan_land_on_lost_tracking_estop_on_geofence_and_comma
     assert d["cf1"][0] == Action.LAND and "lost tracking" in d["cf1"][1]
     made["cf1"][0].high_level_commander.land.assert_called_once()
     b2, made2 = flying_bridge(2, takeoff_duration_s=0.01)
-    b2.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
-    b2.on_pose("cf1", np.array([9.0, 1.0, 0.5]), 1.0)  # outside the 8 m bounds + 0.3 m
-    assert b2.step(1.0)["cf1"][0] == Action.ESTOP
+    b2.on_estop("cf1")  # one drone: its motors off at once, the other flies on
     made2["cf1"][0].supervisor.send_emergency_stop.assert_called_once_with()
     made2["cf2"][0].supervisor.send_emergency_stop.assert_not_called()
-    b2.on_estop()
-    b2.on_pose("cf2", np.array([1.0, 1.0, 0.5]), 1.0)
-    b2.step(1.0)
+    b2.on_estop()  # all
     made2["cf2"][0].supervisor.send_emergency_stop.assert_called_once_with()
+    made2["cf1"][0].supervisor.send_emergency_stop.assert_called_once_with()  # not again
 
 
 def test_a_lost_agent_makes_its_drone_hover_then_land():
@@ -161,3 +158,48 @@ def test_telemetry_from_cflib_logging_feeds_status_and_safety():
     conf.data_received_cb.call(1235, {"pm.vbat": 3.5}, conf)  # below the type's 3.7 V
     assert b.step(1.0)["cf1"] == (Action.LAND, "battery 3.50 V below critical")
     assert b.status()[0]["action"] == "land"
+
+
+def test_a_forged_jump_is_ignored_and_never_reaches_the_drone_or_the_geofence():
+    b, made = flying_bridge(1, takeoff_duration_s=0.01)
+    cf = made["cf1"][0]
+    t = 1.0
+    for k in range(100):  # 1 s of motion capture at 100 Hz, a forged jump every 4th frame
+        t = 1.0 + 0.01 * k
+        b.on_pose("cf1", np.array([1.0 + 0.005 * k, 1.0, 0.5]), t)
+        if k % 4 == 0:
+            assert not b.on_pose("cf1", np.array([9.99, 0.5, 0.5]), t + 0.001)
+        b.on_plan("cf1", np.tile([1.5, 1.0, 0.5], (20, 1)), 0.2, t)
+        assert b.step(t)["cf1"][0] == Action.FLY
+    sent = [c.args for c in cf.extpos.send_extpos.call_args_list]
+    assert sent and all(x < 2.0 for x, _, _ in sent), "no extpos carries the jump"
+    assert b.status()[0]["rejected_poses"] == 25
+    cf.supervisor.send_emergency_stop.assert_not_called()
+
+
+def test_poses_that_stay_implausible_land_the_drone_as_lost_tracking():
+    b, made = flying_bridge(1, takeoff_duration_s=0.01)
+    b.on_pose("cf1", np.array([1.0, 1.0, 0.5]), 1.0)
+    b.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
+    b.step(1.0)
+    for k in range(1, 50):  # half a second of a swapped marker, 3 m away
+        t = 1.0 + 0.01 * k
+        b.on_pose("cf1", np.array([4.0, 1.0, 0.5]), t)
+        b.on_plan("cf1", np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, t)
+    assert b.step(1.49)["cf1"] == (Action.LAND, "lost tracking")
+    made["cf1"][0].high_level_commander.land.assert_called_once()
+    made["cf1"][0].supervisor.send_emergency_stop.assert_not_called()
+
+
+def test_a_plausible_drift_past_the_geofence_still_stops_the_motors():
+    b, made = flying_bridge(1, takeoff_duration_s=0.01)
+    for k in range(400):  # 2 m/s along +x from 1 m: past the 8 m bound + 0.3 m margin at 8.3
+        t = 0.01 * k
+        b.on_pose("cf1", np.array([1.0 + 0.02 * k, 1.0, 0.5]), t)
+        b.on_plan("cf1", np.tile([1.0 + 0.02 * k, 1.0, 0.5], (20, 1)), 0.2, t)
+        d = b.step(t)
+        if "cf1" in d and d["cf1"][0] == Action.ESTOP:
+            break
+    assert d["cf1"][0] == Action.ESTOP and "geofence" in d["cf1"][1]
+    assert 8.3 < b.drones["cf1"].position[0] < 8.36
+    made["cf1"][0].supervisor.send_emergency_stop.assert_called_once_with()

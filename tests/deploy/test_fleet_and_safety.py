@@ -68,6 +68,12 @@ def test_crazyswarm2_yaml_is_read(tmp_path):
     assert f.drones[0].params == {"stabilizer.estimator": 2}
 
 
+def test_crazyswarm2_keys_we_do_not_use_are_listed_and_our_toml_lists_none(tmp_path):
+    f = load_fleet(write(tmp_path, YAML, "crazyflies.yaml"))
+    assert f.ignored == ("fileversion", "robot_types.cf21.motion_capture.enabled")
+    assert load_fleet(write(tmp_path, FLEET)).ignored == ()
+
+
 @pytest.mark.parametrize(
     ("old", "new", "message"),
     [

@@ -101,9 +101,10 @@ def test_estop_of_one_drone_stops_its_motors_the_other_flies_on_and_sigint_lands
     t_int = time.time_ns()
     deploy.send_signal(signal.SIGINT)
     assert deploy.wait(timeout=30) == 0, flight.logs()
+    # The vehicle notices the link gone 1 s after the last packet (the firmware's timeout).
+    gone = flight.sim.wait_event("disconnected", "cf2", timeout=5.0, since_ns=t_int)
     ev = flight.events("cf2")
     land, landed = first(ev, "land", t_int), first(ev, "landed", t_int)
-    gone = first(ev, "disconnected", t_int)
     assert land and landed and gone, ev[-10:]
     assert land["t_ns"] < landed["t_ns"] < gone["t_ns"]
     summary = json.loads((flight.tmp / "flight.json").read_text())["drones"]

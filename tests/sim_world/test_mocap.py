@@ -1,5 +1,7 @@
 """The world in mocap mode on a live bus: poses relayed from motioncapture's mock backend."""
 
+import time
+
 import numpy as np
 
 from bus_schemas import keys
@@ -33,3 +35,41 @@ def test_the_world_relays_motion_capture_poses(bus):
     np.testing.assert_allclose(pos["cf1"], (1.5, 3.0, 1.2), atol=1e-6)
     np.testing.assert_allclose(pos["cf2"], (6.5, 3.0, 0.8), atol=1e-6)
     assert all(d.tracked for d in late[-1].drones)
+
+
+def test_the_relay_drops_a_marker_swap_before_any_agent_plans_on_it():
+    import threading
+
+    from scenario.files import load_scenario
+    from sim_world.process import WorldConfig, WorldRun
+
+    class Swapping:
+        """cf1 and cf2 fly along; for three frames their markers swap."""
+
+        def __init__(self):
+            self.k, self.t0 = 0, time.monotonic()
+
+        def snapshot(self):  # a new frame, 10 ms of the source's clock later, at every read
+            self.k += 1
+            t = 0.01 * self.k
+            cf1, cf2 = np.array([1.5 + 0.5 * t, 3.0, 1.5]), np.array([6.5 - 0.5 * t, 3.0, 1.5])
+            t += self.t0 - 1.0  # stamps in the recent past, strictly increasing
+            if 50 <= self.k < 53:
+                cf1, cf2 = cf2, cf1
+            return {"cf1": (cf1, t), "cf2": (cf2, t)}
+
+        def close(self):
+            pass
+
+    cfg = WorldConfig(scenario="swap-gap", mode="mocap", tracking_lost_s=5.0)
+    run = WorldRun(cfg, load_scenario("swap-gap"), threading.Event())
+    run.mocap = Swapping()
+    seen = []
+    for _ in range(80):
+        run._read_poses()
+        seen.append(run.x.copy())
+    seen = np.array(seen)
+    # Held for the three swapped frames, then on along its track: never at cf2's place.
+    assert np.all(np.abs(np.diff(seen[:, 0, 0])) <= 0.021), "cf1 never jumps to cf2's place"
+    assert run.gates["cf1"].rejected == 3 and run.gates["cf2"].rejected == 3
+    assert run.tracked.all()

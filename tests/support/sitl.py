@@ -81,8 +81,7 @@ class Flight:
         while time.monotonic() < t_end:
             snap = self.sim.snapshot()
             if all(
-                snap[a]["motors"] and snap[a]["pos"][2] > z_m and self.streamed(a) > 10
-                for a in ids
+                snap[a]["motors"] and snap[a]["pos"][2] > z_m and self.streamed(a) > 10 for a in ids
             ):
                 return snap
             time.sleep(0.05)

@@ -1,0 +1,149 @@
+"""Poses are evidence, not truth: a pose enters only if the drone could have reached it, and a
+world state only if it is newer than the last one.
+
+`PoseGate` (one per drone, pure: the caller passes the clock) compares each pose with the last
+one it accepted: the speed it implies must be within the drone type's limit, and its distance
+from where the drone's velocity would have taken it within what the acceleration limit allows,
+with a margin for motion-capture noise. A rejected pose
+is counted and the last good one kept: a marker swap, a jump, a forged pose never reaches the
+drone's estimator as an external position and never trips the geofence. The reach grows with
+the time since the last good pose (the drone could have flown further meanwhile), up to
+``max_gap_s`` (the tracking-lost time): a drone whose real poses resume is tracked again, and
+one whose poses stay implausible lands as "lost tracking", like one without poses, before a
+persistent jump could become plausible.
+
+`StateOrder` keeps one world source's states in order: within an epoch (`WorldState.epoch`,
+drawn when a world process starts) a state's ``seq`` must grow; a new epoch announces a restart
+and is followed once the old one is quiet; a state whose wall-clock stamp is older than
+``max_age_s`` is ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# A Crazyflie 2.x's limits, when a fleet file gives none (`deploy.fleet.DroneConfig` says why).
+DEFAULT_MAX_SPEED_MPS = 3.0
+DEFAULT_MAX_ACCEL_MPS2 = 20.0
+# Motion-capture noise the gate tolerates: a few millimetres of jitter per frame, which at
+# 100 Hz reads as tenths of a metre per second.
+POSITION_MARGIN_M = 0.05
+VELOCITY_TAU_S = 0.05  # the velocity estimate's smoothing time
+
+
+@dataclass
+class PoseGate:
+    """Accepts a drone's poses that it could have flown to (speeds [m/s], accelerations
+    [m/s²], times [s] on the caller's clock).
+
+    Attributes:
+        max_speed_mps, max_accel_mps2: the drone type's limits (`DroneConfig`).
+        max_gap_s: the reach stops growing after this long without a good pose.
+        accepted, rejected: counts.
+    """
+
+    max_speed_mps: float
+    max_accel_mps2: float
+    max_gap_s: float = 0.3
+    accepted: int = 0
+    rejected: int = 0
+    last: np.ndarray | None = None
+    last_t: float | None = None
+    velocity: np.ndarray | None = None  # known from the second good pose on
+    reason: str = ""
+
+    def check(self, p: np.ndarray, t: float) -> bool:
+        """True (and the pose becomes the reference) if ``p`` [m] at ``t`` is plausible; False
+        (counted, ``reason`` says why) if not."""
+        p = np.asarray(p, dtype=np.float64)
+        if not np.isfinite(p).all():
+            return self._reject("a non-finite position")
+        if self.last is None or self.last_t is None:
+            return self._accept(p, t, None)
+        dt = t - self.last_t
+        if dt <= 0:
+            return self._reject(f"a pose {-dt:.3f} s older than the last one")
+        step = float(np.linalg.norm(p - self.last))
+        reach = self.max_speed_mps * min(dt, self.max_gap_s) + POSITION_MARGIN_M
+        if step > reach:
+            return self._reject(
+                f"a jump of {step:.2f} m in {dt:.3f} s (at most {reach:.2f} m at "
+                f"{self.max_speed_mps:g} m/s)"
+            )
+        # The acceleration, judged on the track: how far the pose is from where the drone's
+        # (smoothed) velocity would have taken it. A second difference of raw positions would
+        # turn a millimetre of noise at 100 Hz into 10 m/s^2.
+        v = (p - self.last) / dt
+        if self.velocity is None:
+            return self._accept(p, t, v)
+        gap = min(dt, self.max_gap_s)
+        off = float(np.linalg.norm(p - (self.last + self.velocity * gap)))
+        off_max = 0.5 * self.max_accel_mps2 * gap**2 + POSITION_MARGIN_M
+        if off > off_max:
+            return self._reject(
+                f"{off:.2f} m off its track in {dt:.3f} s (at most {off_max:.2f} m at "
+                f"{self.max_accel_mps2:g} m/s^2)"
+            )
+        alpha = min(1.0, dt / VELOCITY_TAU_S)
+        return self._accept(p, t, (1 - alpha) * self.velocity + alpha * v)
+
+    def _accept(self, p: np.ndarray, t: float, v: np.ndarray | None) -> bool:
+        self.last, self.last_t, self.velocity = p, t, v
+        self.accepted += 1
+        return True
+
+    def _reject(self, why: str) -> bool:
+        self.rejected += 1
+        self.reason = why
+        return False
+
+
+@dataclass
+class StateOrder:
+    """In-order, fresh world states of one world source.
+
+    A world that restarts draws a new epoch: that is its announcement. A new epoch is followed
+    once the current one has been silent for ``max_age_s`` (the old world is gone); while the
+    current one still publishes, another epoch is a second, foreign source and is refused, so
+    a stray publisher cannot take the bridge over. States of an epoch left behind are refused.
+
+    Attributes:
+        max_age_s: a state older than this by its stamp is stale; an epoch silent this long
+            may be replaced.
+        epoch, seq: the newest accepted. stale, out_of_order, foreign, restarts: counts.
+    """
+
+    max_age_s: float = 0.5
+    epoch: int | None = None
+    seq: int = -1
+    last_ns: int = 0
+    stale: int = 0
+    out_of_order: int = 0
+    foreign: int = 0
+    restarts: int = 0
+    old_epochs: set[int] = field(default_factory=set)
+
+    def check(self, epoch: int, seq: int, stamp_ns: int, now_ns: int) -> str:
+        """``""`` if the state is to be used, else why not (``stale``, ``out-of-order``,
+        ``old-epoch`` or ``foreign-epoch``)."""
+        if stamp_ns and (now_ns - stamp_ns) / 1e9 > self.max_age_s:
+            self.stale += 1
+            return "stale"
+        if epoch != self.epoch:
+            if epoch in self.old_epochs:
+                self.out_of_order += 1
+                return "old-epoch"
+            if self.epoch is not None:
+                if (now_ns - self.last_ns) / 1e9 <= self.max_age_s:
+                    self.foreign += 1
+                    return "foreign-epoch"
+                self.restarts += 1  # announced, and the old world has gone quiet
+                self.old_epochs.add(self.epoch)
+            self.epoch, self.seq = epoch, -1
+        if seq <= self.seq:
+            self.out_of_order += 1
+            return "out-of-order"
+        self.seq, self.last_ns = seq, now_ns
+        return ""

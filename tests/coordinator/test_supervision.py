@@ -1,0 +1,131 @@
+"""A run that loses a part ends cleanly: no orphans, no silent deaths, and a router that comes
+back brings everyone back."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from tests.support.bus import child_env, free_endpoint
+from tests.support.clis import console
+
+
+def processes_of(port: str) -> list[str]:
+    """Command lines of the processes that name ``port`` (every child of a run does)."""
+    out = subprocess.run(["pgrep", "-af", f"127.0.0.1:{port}"], capture_output=True, text=True)
+    return [ln for ln in out.stdout.splitlines() if "pgrep" not in ln]
+
+
+def wait_for(pred, timeout: float, step: float = 0.1):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        got = pred()
+        if got:
+            return got
+        time.sleep(step)
+    return pred()
+
+
+def test_kill_9_of_the_launcher_leaves_no_process_of_its_run():
+    ep = free_endpoint()
+    port = ep.rsplit(":", 1)[1]
+    launcher = subprocess.Popen(
+        [*console("coordinator", "coordinator.cli"), "launch", "env1-team", "--listen", ep],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=child_env(),
+    )
+    assert wait_for(lambda: len(processes_of(port)) >= 6, 30), processes_of(port)
+    time.sleep(2.0)  # planning
+    launcher.kill()
+    launcher.wait()
+    assert wait_for(lambda: not processes_of(port), 5.0), processes_of(port)
+
+
+def test_kill_9_of_the_world_ends_the_launch_with_a_summary_and_its_own_exit_code():
+    ep = free_endpoint()
+    port = ep.rsplit(":", 1)[1]
+    launcher = subprocess.Popen(
+        [*console("coordinator", "coordinator.cli"), "launch", "passage", "--json", "--listen", ep],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=child_env(),
+    )
+
+    def world_pid():
+        for ln in processes_of(port):
+            if "sim_world.process" in ln:
+                return int(ln.split()[0])
+        return None
+
+    pid = wait_for(world_pid, 30)
+    assert pid, processes_of(port)
+    time.sleep(8.0)  # some ticks flown
+    os.kill(pid, signal.SIGKILL)
+    out, err = launcher.communicate(timeout=60)
+    assert launcher.returncode == 3, err
+    s = json.loads(out)
+    assert s["part_lost"] == "world" and s["end_reason"].startswith("world lost at tick "), s
+    tick = int(s["end_reason"].split("tick ")[1].split()[0])
+    assert tick > 5 and s["steps"] >= tick - 1
+    assert all(len(a["positions"]) == s["steps"] + 1 for a in s["agents"])
+    assert wait_for(lambda: not processes_of(port), 5.0), processes_of(port)
+
+
+def test_a_run_by_hand_survives_its_router_killed_and_restarted(tmp_path):
+    ep = free_endpoint()
+    logs = {}
+
+    def start(name, *cmd):
+        logs[name] = open(tmp_path / f"{name}.log", "w")
+        return subprocess.Popen(
+            [sys.executable, "-m", *cmd],
+            stdout=logs[name],
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=child_env(),
+        )
+
+    def bus():
+        return start("bus", "coordinator.cli", "bus", "--listen", ep)
+
+    router = bus()
+    bus_args = ["--connect", ep]
+    record = tmp_path / "run.json"
+    procs = [router]
+    try:
+        time.sleep(1.0)
+        world = start(
+            "world", "sim_world.process", "--scenario", "swap-gap", "--record", str(record),
+            "--steps", "150", *bus_args,
+        )  # fmt: skip
+        agents = [
+            start(a, "agent.node", "--id", a, "--exit-when-done", *bus_args) for a in ("cf1", "cf2")
+        ]
+        procs += [world, *agents]
+        time.sleep(6.0)  # flying
+        router.kill()
+        router.wait()
+        time.sleep(2.0)
+        router = bus()
+        procs.append(router)
+        assert world.wait(timeout=90) == 0, (tmp_path / "world.log").read_text()[-2000:]
+        rec = json.loads(record.read_text())
+        assert rec["reason"] == "all drones at their goals", rec["reason"]
+        # The agents were gone while the router was, and came back.
+        assert set(rec["lost_at_step"]) == {"cf1", "cf2"}
+        for a, p in zip(("cf1", "cf2"), agents, strict=True):
+            assert p.wait(timeout=20) == 0
+            assert "no router for" in (tmp_path / f"{a}.log").read_text()  # said so, by hand
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
