@@ -1,5 +1,5 @@
-"""Operator commands to a running agent: status, set-prior, set-beta, set-goal, pause, resume,
-land and estop, received on its ``ibr/agent/<id>/cmd`` queryable and answered with a
+"""Operator commands to a running agent: status, set-prior, set-beta, set-budget, set-goal,
+pause, resume, land and estop, received on its ``ibr/agent/<id>/cmd`` queryable and answered with a
 `CommandAck`.
 
 The handler decodes and checks a command, then calls the agent's own controls (`Controls`):
@@ -17,6 +17,7 @@ import logging
 from pathlib import Path
 from typing import Protocol
 
+from agent.planner.budget import check_budget
 from agent.priors.base import Prior
 from agent.priors.spec import PriorSpecError, parse_prior_spec
 from bus_schemas import keys
@@ -51,6 +52,8 @@ class Controls(Protocol):
     def set_prior(self, prior: Prior) -> str: ...
 
     def set_beta(self, beta: float) -> None: ...
+
+    def set_budget(self, bits: float) -> None: ...
 
     def set_goal(self, goal: tuple[float, float, float]) -> None: ...
 
@@ -130,6 +133,14 @@ class CommandHandler:
             raise CommandRefused(str(e)) from None
         self.agent.set_beta(beta)
         return f"beta {beta:g}"
+
+    def _set_budget(self, cmd: Command) -> str:
+        try:
+            bits = check_budget(cmd.budget_bits, "budget")
+        except (TypeError, ValueError) as e:
+            raise CommandRefused(str(e)) from None
+        self.agent.set_budget(bits)
+        return f"budget {bits:g} bits"
 
     def _set_goal(self, cmd: Command) -> str:
         if cmd.goal is None:

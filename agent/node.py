@@ -39,8 +39,10 @@ import numpy as np
 
 from agent.commands import CommandHandler
 from agent.mapview import map_limits, map_obstacles, map_weights
-from agent.planner.best_response import AgentProblem, best_response, plan_rollout
+from agent.planner.best_response import AgentProblem, plan_rollout
+from agent.planner.budget import check_budget
 from agent.planner.episode import plan_at_age
+from agent.planner.ibr import AgentParams, agent_update
 from agent.planner.seeds import agent_rng
 from agent.priors.base import Prior
 from agent.priors.spec import PriorSpecError, load_prior, parse_prior_spec
@@ -102,7 +104,8 @@ class NodeConfig:
         id: this agent's id (as in the world's map).
         scenario: if given, the name (or a file path whose stem is the name) of the scenario the
             world must be flying; a world flying another one is refused.
-        beta, prior, goal, seed, samples: overrides of the map's values for this agent.
+        beta, prior, goal, seed, samples, kl_budget_bits: overrides of the map's values for
+            this agent (``--beta`` alone drops the map's budget).
         bus: how to reach the bus. exit_when_done: exit when the world says the episode ended.
         max_rate_hz: free clock: plan at most this often. status_period_s: status interval.
         map_timeout_s: wait this long for the world map. round_deadline_s: lockstep: wait this
@@ -112,6 +115,7 @@ class NodeConfig:
     id: str
     scenario: str | None = None
     beta: float | None = None
+    kl_budget_bits: float | None = None
     prior: str | None = None
     goal: tuple[float, float, float] | None = None
     seed: int | None = None
@@ -204,7 +208,8 @@ class AgentSettings:
 
     Attributes:
         beta: rationality level. prior: the loaded prior. goal: (3,) [m]. num_samples: D.
-        seed: the run seed its generators derive from.
+        seed: the run seed its generators derive from. kl_budget_bits: an information budget
+            [bits] instead of the fixed beta.
     """
 
     beta: float
@@ -212,6 +217,7 @@ class AgentSettings:
     goal: np.ndarray
     num_samples: int
     seed: int
+    kl_budget_bits: float | None = None
 
 
 def settings_from_map(cfg: NodeConfig, world: WorldMap) -> AgentSettings:
@@ -237,12 +243,16 @@ def settings_from_map(cfg: NodeConfig, world: WorldMap) -> AgentSettings:
         prior = load_prior(spec)
     except PriorSpecError as e:
         raise AgentStartError(f"{flag}: {e}") from None
+    budget = mine.kl_budget_bits if cfg.kl_budget_bits is None else cfg.kl_budget_bits
+    if cfg.beta is not None and cfg.kl_budget_bits is None:
+        budget = None  # --beta asks for a fixed beta
     return AgentSettings(
         beta=mine.beta if cfg.beta is None else cfg.beta,
         prior=prior,
         goal=np.array(mine.goal if cfg.goal is None else cfg.goal, dtype=np.float64),
         num_samples=mine.num_samples if cfg.samples is None else cfg.samples,
         seed=world.seed if cfg.seed is None else cfg.seed,
+        kl_budget_bits=budget,
     )
 
 
@@ -280,6 +290,9 @@ class AgentNode:
         self.seq = 0
         self.A = np.zeros((self.H, 3))
         self.ess = 0.0
+        self.kl_bits = 0.0  # the KL the last update spent [bits]
+        self.kl_budget_bits = settings.kl_budget_bits
+        self.beta_used = settings.beta  # the last update's beta (a budget's choice)
         self.published: deque[float] = deque(maxlen=500)
         self.position: np.ndarray | None = None
         self.state_stamp_ns = 0  # wall-clock stamp of the state the plans start from
@@ -305,9 +318,17 @@ class AgentNode:
         return old
 
     def set_beta(self, beta: float) -> None:
-        """Plan with rationality ``beta`` (checked by the caller) from the next update on."""
+        """Plan with rationality ``beta`` (checked by the caller) from the next update on; a
+        budget in force is dropped."""
         with self.ctl:
-            self.beta = float(beta)
+            self.beta = self.beta_used = float(beta)
+            self.kl_budget_bits = None
+
+    def set_budget(self, bits: float) -> None:
+        """Plan with an information budget of ``bits`` (checked by the caller) from the next
+        update on: each update picks the beta that spends it."""
+        with self.ctl:
+            self.kl_budget_bits = float(bits)
 
     def set_goal(self, goal: tuple[float, float, float]) -> None:
         """Steer to ``goal`` [m] from the next update on.
@@ -380,10 +401,11 @@ class AgentNode:
             dt_s=self.limits.dt_s,
             actions=Array.of(actions),
             positions=Array.of(positions),
-            beta=self.beta,
+            beta=self.beta_used,
             prior_id=self._prior.prior_id,
             ibr_round=ibr_round,
             ess=self.ess,
+            kl_bits=self.kl_bits,
             stamp_ns=time.time_ns(),
             origin=None if self.position is None else tuple(float(p) for p in self.position),
             state_stamp_ns=self.state_stamp_ns,
@@ -409,7 +431,7 @@ class AgentNode:
             seq=self.seq,
             stamp_ns=time.time_ns(),
             state=self.state_name,
-            beta=beta,
+            beta=self.beta_used if self.kl_budget_bits is not None else beta,
             prior_id=prior.prior_id,
             prior_kind=prior.kind,
             prior_spread_mps=prior.spread_mps,
@@ -420,6 +442,8 @@ class AgentNode:
             plan_seq=self.seq - 1,
             plan_rate_hz=rate,
             ess=self.ess,
+            kl_budget_bits=self.kl_budget_bits,
+            kl_bits=self.kl_bits,
             peer_latency_p50_ms=None if lat is None else float(np.percentile(lat, 50)),
             peer_latency_p99_ms=None if lat is None else float(np.percentile(lat, 99)),
             peers_alive=sorted(alive - {self.id}),
@@ -484,10 +508,13 @@ class AgentNode:
             weights=self.weights,
             peers=peers,
         )
+        budget = self.kl_budget_bits
+        params = AgentParams(beta=beta, prior=prior, num_samples=self.D, kl_budget_bits=budget)
         for _ in range(self.map.updates_per_round):
-            res = best_response(self.A, problem, prior, beta, self.D, rng)
-            self.A = res.A_bar
-            self.ess = res.ess
+            # With a budget the root find starts from the beta it last chose (as in-process).
+            up = agent_update(self.A, problem, params, rng, beta=self.beta_used)
+            self.A, self.ess, self.kl_bits = up.result.A_bar, up.result.ess, up.kl_bits
+            self.beta_used = up.beta if budget is not None else beta
 
     def _wait_state(self, stop: threading.Event, after_tick: int) -> WorldState | None:
         next_status = time.monotonic()
@@ -643,6 +670,12 @@ def _parser() -> argparse.ArgumentParser:
         "--scenario", help="refuse a world that flies another scenario (a name or a TOML path)"
     )
     p.add_argument("--beta", type=float, help="rationality level (overrides the map)")
+    p.add_argument(
+        "--kl-budget-bits",
+        type=float,
+        metavar="K",
+        help="an information budget [bits] instead of a fixed beta (docs/planner.md)",
+    )
     p.add_argument("--prior", metavar="SPEC", help="prior spec, e.g. informed:sigma=0.5")
     p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal [m]")
     p.add_argument("--seed", type=int, help="run seed (overrides the map)")
@@ -665,6 +698,13 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _checked_budget(bits: float) -> float:
+    try:
+        return check_budget(bits, "--kl-budget-bits")
+    except ValueError as e:
+        raise AgentStartError(str(e)) from None
+
+
 def _checked_spec(text: str) -> str:
     try:
         parse_prior_spec(text)  # the grammar and the ranges now; the model loads with the map
@@ -685,6 +725,9 @@ def config_from_args(args: argparse.Namespace) -> NodeConfig:
         id=args.id,
         scenario=args.scenario,
         beta=None if args.beta is None else check_beta(args.beta, "--beta"),
+        kl_budget_bits=None
+        if args.kl_budget_bits is None
+        else _checked_budget(args.kl_budget_bits),
         prior=None if args.prior is None else _checked_spec(args.prior),
         goal=None if args.goal is None else check_point(args.goal, "--goal"),
         seed=None if args.seed is None else check_seed(args.seed, "--seed"),

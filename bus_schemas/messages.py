@@ -96,6 +96,7 @@ class AgentEntry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     prior: Text
     num_samples: int
     group: Text | None = None
+    kl_budget_bits: float | None = None
 
 
 class WorldMap(_Msg, kw_only=True):
@@ -175,6 +176,7 @@ class Plan(_Msg, kw_only=True):
         dt_s: step of the sequence [s]. actions: (H, 3) velocity commands [m/s], world frame.
         positions: (H, 3) predicted positions after each step [m]. beta, prior_id: the planner's.
         ibr_round: 0 for a warm start, then 1..N_IBR. ess: effective sample size of the update.
+        kl_bits: the KL from the prior its weights spent (Eq. 3) [bits].
         stamp_ns: sender's wall clock at publication (for latency on one host).
         origin: the position it was planned from [m]; ``positions[k]`` is where the drone is
             predicted ``(k + 1) * dt_s`` after ``state_stamp_ns``, the wall-clock stamp of the
@@ -191,6 +193,7 @@ class Plan(_Msg, kw_only=True):
     prior_id: Text
     ibr_round: Annotated[int, msgspec.Meta(ge=0, le=10_000)]
     ess: float = 0.0
+    kl_bits: float = 0.0
     stamp_ns: int = 0
     origin: Vec3 | None = None
     state_stamp_ns: int = 0
@@ -214,6 +217,8 @@ class AgentStatus(_Msg, kw_only=True):
     plan_seq: int = -1
     plan_rate_hz: float = 0.0
     ess: float = 0.0
+    kl_budget_bits: float | None = None  # the budget in force (None: the fixed beta)
+    kl_bits: float = 0.0  # spent by the last update
     peer_latency_p50_ms: float | None = None
     peer_latency_p99_ms: float | None = None
     peers_alive: Annotated[list[Text], msgspec.Meta(max_length=MAX_AGENTS)] = []
@@ -248,7 +253,15 @@ class DeployStatus(_Msg, kw_only=True):
 
 
 CommandKind = Literal[
-    "status", "set-prior", "set-beta", "set-goal", "pause", "resume", "land", "estop"
+    "status",
+    "set-prior",
+    "set-beta",
+    "set-budget",
+    "set-goal",
+    "pause",
+    "resume",
+    "land",
+    "estop",
 ]
 
 
@@ -262,6 +275,7 @@ class Command(_Msg, kw_only=True):
     model: Annotated[bytes, msgspec.Meta(max_length=MAX_MODEL_BYTES)] | None = None
     model_sha256: Text | None = None
     beta: float | None = None
+    budget_bits: float | None = None
     goal: Vec3 | None = None
 
 

@@ -5,7 +5,7 @@
                        [--order sequential|simultaneous] [--beta B] [--steps T]
     coordinator bus                                  # the embedded router, for runs by hand
     coordinator status | watch                       # the team on the bus
-    coordinator set-prior | set-beta | set-goal AGENT ...
+    coordinator set-prior | set-beta | set-budget | set-goal AGENT ...
     coordinator pause | resume | land | estop AGENT|--all
     coordinator record FILE | plot FILE
     coordinator scenarios
@@ -38,6 +38,7 @@ OPS = (
     "watch",
     "set-prior",
     "set-beta",
+    "set-budget",
     "set-goal",
     "pause",
     "resume",
@@ -76,6 +77,7 @@ class LaunchConfig:
     listen: str = DEFAULT_ENDPOINT
     record: Path | None = None
     sitl: bool = False
+    kl_budget_bits: float | None = None
 
 
 class CliError(Exception):
@@ -109,6 +111,7 @@ def launch(cfg: LaunchConfig) -> int:
             order=cfg.order,
             beta=cfg.beta,
             steps=cfg.steps,
+            kl_budget_bits=cfg.kl_budget_bits,
         )
     except ScenarioError as e:
         raise CliError(str(e)) from None
@@ -137,6 +140,7 @@ def launch(cfg: LaunchConfig) -> int:
                     progress=cfg.progress,
                     record=cfg.record,
                     sitl=cfg.sitl,
+                    kl_budget_bits=cfg.kl_budget_bits,
                 )
                 try:
                     _, summary = run_distributed(run, stop)
@@ -195,6 +199,12 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     la.add_argument("--order", choices=["sequential", "simultaneous"], help="IBR order")
     la.add_argument("--beta", type=float, help="rationality level for every agent")
+    la.add_argument(
+        "--kl-budget-bits",
+        type=float,
+        metavar="K",
+        help="an information budget [bits] for every agent instead of a fixed beta",
+    )
     la.add_argument("--steps", type=int, metavar="T", help="most executed steps")
     la.add_argument(
         "--progress",
@@ -239,7 +249,8 @@ def _build_parser() -> argparse.ArgumentParser:
     add_bus_arguments(wa)
     for name, help_text in (
         ("set-prior", "swap an agent's prior at runtime"),
-        ("set-beta", "change an agent's rationality level"),
+        ("set-beta", "change an agent's rationality level (a fixed beta: drops a budget)"),
+        ("set-budget", "give an agent an information budget [bits] instead of a fixed beta"),
         ("set-goal", "change an agent's goal"),
         ("pause", "hold position and stop planning"),
         ("resume", "plan again"),
@@ -261,6 +272,8 @@ def _build_parser() -> argparse.ArgumentParser:
             )
         if name == "set-beta":
             c.add_argument("beta", type=float, metavar="BETA")
+        if name == "set-budget":
+            c.add_argument("bits", type=float, metavar="BITS")
         if name == "set-goal":
             c.add_argument("goal", type=float, nargs=3, metavar=("X", "Y", "Z"))
         c.add_argument("--timeout-s", type=float, default=3.0, help="wait this long for the acks")
@@ -307,6 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             listen=args.listen,
             record=args.record,
             sitl=args.sitl,
+            kl_budget_bits=args.kl_budget_bits,
         )
         return launch(cfg)
     except CliError as e:

@@ -59,6 +59,7 @@ class DistributedRun:
     progress: bool = False
     record: Path | None = None
     sitl: bool = False
+    kl_budget_bits: float | None = None
 
     @property
     def clock(self) -> str:
@@ -92,7 +93,11 @@ def _terminate(procs: list[subprocess.Popen], grace_s: float = 2.0) -> None:
 def record_to_result(record: dict[str, Any], n_agents: int, horizon: int) -> EpisodeResult:
     """An `EpisodeResult` from a world's run record (plans are not recorded)."""
     steps = int(record["steps"])
+    bk = np.array(record.get("beta_kl") or [[[None, None]] * n_agents] * steps, dtype=float)
+    bk = bk.reshape(steps, n_agents, 2)
     return EpisodeResult(
+        beta=bk[..., 0],
+        kl_bits=bk[..., 1],
         positions=np.array(record["positions"], dtype=np.float64).reshape(steps + 1, n_agents, 3),
         actions=np.array(record["actions"], dtype=np.float64).reshape(steps, n_agents, 3),
         ess=np.array(record["ess"], dtype=np.float64).reshape(steps, n_agents),
@@ -148,6 +153,7 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
         ("--samples", run.samples),
         ("--prior", run.prior),
         ("--beta", run.beta),
+        ("--kl-budget-bits", run.kl_budget_bits),
     ):
         if value is not None:
             world += [flag, str(value)]

@@ -138,6 +138,8 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
                     else max(0, state.tick - st.tick) * dt,
                     "plan_rate_hz": st.plan_rate_hz,
                     "ess": st.ess,
+                    "kl_budget_bits": st.kl_budget_bits,
+                    "kl_bits": st.kl_bits,
                     "bad_messages": sum(st.bad_messages.values()),
                     "bad_by_reason": st.bad_messages,
                     "peers_alive": st.peers_alive,
@@ -180,6 +182,13 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
     }
 
 
+def _kl(row: dict[str, Any]) -> str:
+    """The KL the last update spent, and the budget when one is in force: ``1.9/2``."""
+    spent = f"{row.get('kl_bits') or 0.0:.2g}"
+    budget = row.get("kl_budget_bits")
+    return spent if budget is None else f"{spent}/{budget:g}"
+
+
 def format_status(snap: dict[str, Any]) -> str:
     """The snapshot as a table for people."""
     w = snap["world"]
@@ -194,7 +203,7 @@ def format_status(snap: dict[str, Any]) -> str:
     lines.append("")
     head = (
         f"{'agent':<8} {'state':<9} {'beta':>6} {'prior':<10} {'spread':>6} {'model':<8} "
-        f"{'to goal':>8} {'plan age':>8} {'rate':>7} {'ess':>7} {'bad':>5}"
+        f"{'to goal':>8} {'plan age':>8} {'rate':>7} {'ess':>7} {'KL bits':>9} {'bad':>5}"
     )
     lines.append(head)
 
@@ -210,7 +219,7 @@ def format_status(snap: dict[str, Any]) -> str:
             f"{r['id']:<8} {r['state']:<9} {r['beta']:>6g} {r['prior_kind']:<10} "
             f"{f(r['prior_spread_mps'], 'g'):>6} "
             f"{model:<8} {f(r['distance_to_goal_m'], '.2f'):>7}m {f(r['plan_age_s'], '.1f'):>7}s "
-            f"{r['plan_rate_hz']:>5.1f}Hz {r['ess']:>7.1f} {r['bad_messages']:>5}"
+            f"{r['plan_rate_hz']:>5.1f}Hz {r['ess']:>7.1f} {_kl(r):>9} {r['bad_messages']:>5}"
         )
         fl = r.get("flight")
         if fl is not None:

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 
+from bus_schemas.messages import Command
 from bus_schemas.process import stop_on_signals
 from bus_schemas.session import BusConfigError, bus_from_args, open_session
 from coordinator.ops import (
@@ -43,23 +43,16 @@ def _session(args: argparse.Namespace):
         ) from None
 
 
+COMMANDS = ("set-prior", "set-beta", "set-budget", "set-goal", "pause", "resume", "land", "estop")
+
+
 def run_op(args: argparse.Namespace) -> int:
     try:
         if args.command == "plot":
             return _plot(args)
-        if args.command in (
-            "set-prior",
-            "set-beta",
-            "set-goal",
-            "pause",
-            "resume",
-            "land",
-            "estop",
-        ):
-            if bool(args.agent) == bool(args.all):
-                return _err(f"{args.command}: give one AGENT or --all", EXIT_USAGE)
-            if args.timeout_s <= 0:
-                return _err("--timeout-s must be > 0", EXIT_USAGE)
+        cmd = None
+        if args.command in COMMANDS:
+            cmd = _build(args)  # bad input is refused before the bus is asked anything
         with _session(args) as session:
             if args.command == "status":
                 snap = collect_status(session)
@@ -75,7 +68,7 @@ def run_op(args: argparse.Namespace) -> int:
                 return _watch(session, args.period_s)
             if args.command == "record":
                 return _record(session, args)
-            return _command(session, args)
+            return _send(session, cmd, args)
     except OpInputError as e:
         return _err(str(e), EXIT_USAGE)
     except OpError as e:
@@ -84,27 +77,41 @@ def run_op(args: argparse.Namespace) -> int:
         return _err(str(e), EXIT_USAGE)
 
 
-def _command(session, args: argparse.Namespace) -> int:
-    target = "*" if args.all else args.agent
-    from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+def _build(args: argparse.Namespace) -> Command:
+    """The command the arguments ask for, checked.
 
-    if target != "*":
-        try:
+    Raises:
+        OpInputError: the target, a value or a model file is bad.
+    """
+    from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+    from bus_schemas.limits import LimitError, check_beta, check_point
+
+    if bool(args.agent) == bool(args.all):
+        raise OpInputError(f"{args.command}: give one AGENT or --all")
+    if not args.timeout_s > 0:
+        raise OpInputError("--timeout-s must be > 0")
+    target = "*" if args.all else args.agent
+    try:
+        if target != "*":
             validate_agent_id(target)
-        except InvalidAgentIdError as e:
-            return _err(str(e), EXIT_USAGE)
-    if args.command == "set-prior":
-        cmd = set_prior_command(target, args.spec)
-    elif args.command == "set-beta":
-        if not (math.isfinite(args.beta) and args.beta >= 0):
-            return _err(f"BETA must be a finite number >= 0, got {args.beta}", EXIT_USAGE)
-        cmd = build_command("set-beta", target, beta=args.beta)
-    elif args.command == "set-goal":
-        if not all(math.isfinite(g) for g in args.goal):
-            return _err(f"the goal must be finite, got {args.goal}", EXIT_USAGE)
-        cmd = build_command("set-goal", target, goal=tuple(args.goal))
-    else:
-        cmd = build_command(args.command, target)
+        if args.command == "set-prior":
+            return set_prior_command(target, args.spec)
+        if args.command == "set-beta":
+            return build_command("set-beta", target, beta=check_beta(args.beta, "BETA"))
+        if args.command == "set-budget":
+            from agent.planner.budget import check_budget
+
+            return build_command("set-budget", target, budget_bits=check_budget(args.bits, "BITS"))
+        if args.command == "set-goal":
+            return build_command("set-goal", target, goal=check_point(args.goal, "the goal"))
+    except (InvalidAgentIdError, LimitError) as e:
+        raise OpInputError(str(e)) from None
+    except ValueError as e:  # a budget
+        raise OpInputError(str(e)) from None
+    return build_command(args.command, target)
+
+
+def _send(session, cmd: Command, args: argparse.Namespace) -> int:
     acks = send_command(session, cmd, timeout_s=args.timeout_s)
     failed = False
     for ack in sorted(acks, key=lambda a: a.agent_id):

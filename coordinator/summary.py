@@ -25,7 +25,9 @@ def summarize(
     Keys: ``scenario``, ``mode``, ``seed``, ``order``, ``steps``, ``dt_s``, ``success``,
     ``collisions_total``, ``wall_time_s`` and ``agents``; each agent has ``id``, ``group``,
     ``prior``, ``beta``, ``num_samples``, ``reached_goal``, ``time_to_goal_s``, ``collisions``,
-    ``min_clearance_m``, ``final_distance_m``, ``utility``, ``mean_ess`` and ``positions``
+    ``min_clearance_m``, ``final_distance_m``, ``utility``, ``mean_ess``, ``kl_budget_bits``,
+    ``beta_mean`` and ``kl_bits_mean`` (the betas used and the KL spent, over the ticks [bits]),
+    and ``positions``
     ((T+1) x 3). With ``airborne`` ((T+1, N) bool, flights of real or simulated Crazyflies),
     clearance and collisions count only while each drone flew.
     """
@@ -53,6 +55,9 @@ def summarize(
                 "final_distance_m": float(m.final_distance_m[i]),
                 "utility": float(J[i]),
                 "mean_ess": float(result.ess[:, i].mean()) if result.steps else None,
+                "kl_budget_bits": a.kl_budget_bits,
+                "beta_mean": _mean(result.beta, i),
+                "kl_bits_mean": _mean(result.kl_bits, i),
                 "positions": result.positions[:, i].tolist(),
             }
         )
@@ -69,6 +74,15 @@ def summarize(
         "wall_time_s": round(wall_time_s, 3),
         "agents": agents,
     }
+
+
+def _mean(per_tick: np.ndarray | None, i: int) -> float | None:
+    """The mean of an agent's column over the ticks that have a value (NaN: no plan)."""
+    if per_tick is None or not per_tick.size:
+        return None
+    col = per_tick[:, i]
+    col = col[np.isfinite(col)]
+    return float(col.mean()) if col.size else None
 
 
 def _clear(c: float | None) -> str:

@@ -22,6 +22,7 @@ from typing import Annotated, Any
 import msgspec
 import numpy as np
 
+from agent.planner.budget import check_budget
 from agent.planner.dynamics import Limits
 from agent.planner.episode import EpisodeConfig
 from agent.planner.geometry import Obstacles, obstacle_distance
@@ -80,6 +81,7 @@ class _Planner(msgspec.Struct, forbid_unknown_fields=True):
     steps: Annotated[int, msgspec.Meta(ge=1, le=MAX_STEPS)] = 80
     num_samples: Samples = 100
     beta: NonNegative = 0.1
+    kl_budget_bits: NonNegative | None = None
     prior: str | dict[str, Any] = "uniform"
     ibr_rounds: Rounds = 3
     updates_per_round: Rounds = 1
@@ -103,6 +105,7 @@ class _Agent(msgspec.Struct, forbid_unknown_fields=True):
     start: Vec3
     goal: Vec3
     beta: NonNegative | None = None
+    kl_budget_bits: NonNegative | None = None
     prior: str | dict[str, Any] | None = None
     num_samples: Samples | None = None
     group: str | None = None
@@ -125,6 +128,8 @@ class AgentConfig:
         id: agent id (also its bus name). start, goal: (3,) [m].
         beta: rationality level. prior: parsed prior spec. num_samples: D.
         group: optional label (experiments report scores per group).
+        kl_budget_bits: an information budget [bits] instead of the fixed beta (which is then
+            where the first update's root find starts).
     """
 
     id: str
@@ -134,6 +139,7 @@ class AgentConfig:
     prior: PriorSpec
     num_samples: int
     group: str | None = None
+    kl_budget_bits: float | None = None
 
     def load_params(self) -> AgentParams:
         """The planner's view of this agent; loads the prior (for ``informed``, its model).
@@ -141,7 +147,12 @@ class AgentConfig:
         Raises:
             PriorSpecError: the prior cannot be loaded.
         """
-        return AgentParams(beta=self.beta, prior=self.prior.load(), num_samples=self.num_samples)
+        return AgentParams(
+            beta=self.beta,
+            prior=self.prior.load(),
+            num_samples=self.num_samples,
+            kl_budget_bits=self.kl_budget_bits,
+        )
 
 
 @dataclass(frozen=True)
@@ -186,6 +197,7 @@ class Scenario:
         order: str | None = None,
         beta: float | None = None,
         steps: int | None = None,
+        kl_budget_bits: float | None = None,
     ) -> Scenario:
         """A copy with command-line overrides applied to every agent; bad values raise
         `ScenarioError` naming the option."""
@@ -202,11 +214,17 @@ class Scenario:
             if num_samples is not None:
                 D = check_samples(num_samples, "--samples")
                 agents = [dataclasses.replace(a, num_samples=D) for a in agents]
-            if beta is not None:
+            if beta is not None:  # a fixed beta for everyone: no budget
                 b = check_beta(beta, "--beta")
-                agents = [dataclasses.replace(a, beta=b) for a in agents]
+                agents = [dataclasses.replace(a, beta=b, kl_budget_bits=None) for a in agents]
         except LimitError as e:
             raise ScenarioError(str(e)) from None
+        if kl_budget_bits is not None:
+            try:
+                K = check_budget(kl_budget_bits, "--kl-budget-bits")
+            except ValueError as e:
+                raise ScenarioError(str(e)) from None
+            agents = [dataclasses.replace(a, kl_budget_bits=K) for a in agents]
         if prior is not None:
             try:
                 spec = parse_prior_spec(prior)
@@ -341,9 +359,16 @@ def _build(source: str, raw: _File) -> Scenario:
                 f"model file {prior.model!r} not found (relative paths are taken from the "
                 "working directory)",
             )
+        budget = pl.kl_budget_bits if a.kl_budget_bits is None else a.kl_budget_bits
+        if budget is not None:
+            try:
+                check_budget(budget, "kl_budget_bits")
+            except ValueError as e:
+                raise _fail(source, f"agents[{i}].kl_budget_bits", str(e)) from None
         agents.append(
             AgentConfig(
                 id=a.id,
+                kl_budget_bits=budget,
                 start=np.array(a.start),
                 goal=np.array(a.goal),
                 beta=pl.beta if a.beta is None else a.beta,

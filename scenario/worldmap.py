@@ -38,6 +38,7 @@ def world_map(scenario: Scenario, clock: str) -> WorldMap:
                 prior=str(a.prior),
                 num_samples=a.num_samples,
                 group=a.group,
+                kl_budget_bits=a.kl_budget_bits,
             )
             for a in scenario.agents
         ],

@@ -202,6 +202,7 @@ class WorldRun:
             for a in self.ids
         }
         self._pose_t: dict[str, float] = {}
+        self.planner_log: list[list[list[float | None]]] = []  # per tick, per drone: beta, KL
 
     # --- the bus -------------------------------------------------------------------------------
     def _serve_map(self, query) -> None:
@@ -394,7 +395,16 @@ class WorldRun:
         self.v[:] = 0.0
 
     def _advance(self, snapshot: dict[str, Plan]) -> list[float]:
-        """One tick: move the drones (or read where they are), then judge them."""
+        """One tick: move the drones (or read where they are), then judge them. Returns each
+        executed plan's ESS; its beta and KL spent go to ``self.planner_log``."""
+        self.planner_log.append(
+            [
+                [float(snapshot[a].beta), float(snapshot[a].kl_bits)]
+                if a in snapshot
+                else [None, None]
+                for a in self.ids
+            ]
+        )
         if self.mocap is None:
             self.x, self.v, ess = step_drones(self.x, snapshot, self.ids, self.tick, self.scenario)
         else:  # the drones fly themselves: the world relays where they are
@@ -472,6 +482,7 @@ class WorldRun:
             "positions": np.array(traj).tolist(),
             "actions": np.array(acts).reshape(-1, len(self.ids), 3).tolist(),
             "ess": ess_log,
+            "beta_kl": self.planner_log,
             "reached_step": self.reached.tolist(),
             "lost_at_step": self.lost_at,
             "rejected_poses": {a: g.rejected for a, g in self.gates.items() if g.rejected},
@@ -509,6 +520,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--samples", type=int, metavar="D", help="override D for every agent")
     p.add_argument("--prior", metavar="SPEC", help="override every agent's prior")
     p.add_argument("--beta", type=float, help="override every agent's beta")
+    p.add_argument(
+        "--kl-budget-bits", type=float, metavar="K", help="give every agent an information budget"
+    )
     p.add_argument(
         "--world-mode",
         choices=["sim", "mocap"],
@@ -598,6 +612,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             num_samples=args.samples,
             prior=args.prior,
             beta=args.beta,
+            kl_budget_bits=args.kl_budget_bits,
         )
         if cfg.record is not None and not cfg.record.parent.is_dir():
             raise ScenarioError(f"--record: folder {str(cfg.record.parent)!r} does not exist")

@@ -47,6 +47,8 @@ class EpisodeResult:
         actions: (T', N, 3) executed commands [m/s].
         ess: (T', N) effective sample size of each agent's last update at each tick.
         plans: (T', N, H, 3) each tick's predicted positions, for plots and replays [m].
+        beta: (T', N) the beta of each agent's last update at each tick (its budget's choice
+            when it has one). kl_bits: (T', N) the KL that update spent [bits].
         reached_step: (N,) first step at which each agent was within tolerance, -1 if never.
         steps: T'.
     """
@@ -57,6 +59,8 @@ class EpisodeResult:
     plans: np.ndarray
     reached_step: np.ndarray
     steps: int
+    beta: np.ndarray | None = None
+    kl_bits: np.ndarray | None = None
 
 
 def plan_at_age(seq: np.ndarray, age: int) -> np.ndarray:
@@ -109,8 +113,9 @@ def run_episode(
     x = np.array(starts, dtype=np.float64).reshape(N, 3)
     goals = np.asarray(goals, dtype=np.float64).reshape(N, 3)
     A = np.zeros((N, H, 3))  # Algorithm 1, l.1
-    traj, acts, ess, plans = [x.copy()], [], [], []
+    traj, acts, ess, plans, betas, kls = [x.copy()], [], [], [], [], []
     reached = np.full(N, -1)
+    beta_now: list[float | None] = [None] * N  # a budget's root find starts where it ended
     for t in range(T):
         rngs = [agent_rng(config.seed, i, t) for i in ids]
         res = iterated_best_response(
@@ -125,10 +130,15 @@ def run_episode(
             n_ibr=config.n_ibr,
             n_up=config.n_up,
             order=config.order,
+            betas=beta_now,
         )
         x = x + limits.dt_s * res.actions[:, 0]
         acts.append(res.actions[:, 0].copy())
-        ess.append([r.ess for r in res.last])
+        ess.append([u.result.ess for u in res.last])
+        betas.append([u.beta for u in res.last])
+        kls.append([u.kl_bits for u in res.last])
+        beta_now = [u.beta if ag.kl_budget_bits is not None else None
+                    for u, ag in zip(res.last, agents, strict=True)]  # fmt: skip
         plans.append(res.positions)
         traj.append(x.copy())
         A = shift_plan(res.A_bars)
@@ -145,4 +155,6 @@ def run_episode(
         plans=np.array(plans).reshape(-1, N, H, 3),
         reached_step=reached,
         steps=len(acts),
+        beta=np.array(betas).reshape(-1, N),
+        kl_bits=np.array(kls).reshape(-1, N),
     )

@@ -61,7 +61,7 @@ class Prior(ABC):
     - ``closed_loop``: True when `act` depends on the state; the core then rolls out step by step
       and calls `act` (or runs `compiled_policy`) for every step of every sample.
     - `prior_id`, `spread_mps`, `model_sha256`: what the status reports.
-    - `perturbations`, `act`, `compiled_policy`: what the planner calls.
+    - `perturbations`, `act`, `compiled_policy`, `adapt`: what the planner calls.
     """
 
     kind: ClassVar[str]
@@ -110,6 +110,12 @@ class Prior(ABC):
             (N, 3) velocity commands [m/s]; zeros for open-loop priors.
         """
         return np.zeros((np.shape(states)[0], 3))
+
+    def adapt(self, ess: float, D: int) -> None:
+        """After an update: a prior whose spread tunes itself (``sigma=auto``) moves it by the
+        update's effective sample size (`agent.planner.exploration.next_sigma`); the others
+        keep theirs."""
+        return None
 
     def compiled_policy(self, goal: np.ndarray) -> MLPPolicy | None:
         """The policy as the planner's fused rollout kernel runs it, steering to ``goal``, or

@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from agent.planner.exploration import next_sigma
 from agent.planner.mlp_rollout import MLPPolicy, MLPWeights, mlp_policy_actions
 from agent.priors import sampling
 from agent.priors.base import Prior, check_informed
@@ -225,6 +226,8 @@ class InformedPrior(Prior):
     """The learned policy pi(s, g) run closed-loop, plus Gaussian exploration noise of ``sigma``.
 
     Each rollout step executes ``pi(s, g) + A_bar[k] + eps``, ``eps ~ N(0, sigma^2 I)`` [m/s].
+    With ``adaptive`` (spec ``sigma=auto``) sigma starts at ``sigma_mps`` and tunes itself after
+    every update (`agent.planner.exploration.next_sigma`).
     """
 
     kind = "informed"
@@ -236,6 +239,7 @@ class InformedPrior(Prior):
         model: str | Path | PolicyModel | None = None,
         sigma_mps: float = 0.5,
         executor: Executor = "auto",
+        adaptive: bool = False,
     ) -> None:
         try:
             check_informed(sigma_mps)
@@ -258,6 +262,7 @@ class InformedPrior(Prior):
             )
         self.model = pm
         self.sigma_mps = float(sigma_mps)
+        self.adaptive = adaptive  # sigma=auto: `adapt` moves sigma by each update's ESS
         self.executor = "onnxruntime" if executor == "onnxruntime" or pm.mlp is None else "compiled"
         self._folded: tuple[tuple[float, ...], MLPPolicy] | None = None
 
@@ -266,7 +271,8 @@ class InformedPrior(Prior):
         # The same text as the spec it came from: the shipped model goes without a path.
         shipped = self.model.path.resolve() == default_model_path().resolve()
         model = "" if shipped else f"model={self.model.path},"
-        return f"informed:{model}sigma={self.sigma_mps:g}"
+        sigma = "auto" if self.adaptive else f"{self.sigma_mps:g}"
+        return f"informed:{model}sigma={sigma}"
 
     @property
     def spread_mps(self) -> float:
@@ -275,6 +281,10 @@ class InformedPrior(Prior):
     @property
     def model_sha256(self) -> str:
         return self.model.sha256
+
+    def adapt(self, ess: float, D: int) -> None:
+        if self.adaptive:
+            self.sigma_mps = self.eps_mps = next_sigma(self.sigma_mps, ess, D)
 
     def compiled_policy(self, goal: np.ndarray) -> MLPPolicy | None:
         """The folded MLP for the fused kernel (cached for the last goal seen), or None when the

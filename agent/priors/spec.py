@@ -7,7 +7,7 @@ Kinds and their parameters (speeds in m/s):
 
     uniform   half_width=1.0  eps=0
     gaussian  sigma=0.5       eps=0
-    informed  model=<shipped> sigma=0.5
+    informed  model=<shipped> sigma=0.5   (sigma=auto: the spread tunes itself)
 
 ``eps`` is the spread (standard deviation) of the exploration noise epsilon added on top of an
 uninformed prior; for ``informed``, ``sigma`` is that spread (the paper's sigma). ``model`` is a
@@ -46,12 +46,19 @@ class _Kind:
     params: Mapping[str, float | str | None]  # name -> default; a str/None default takes text
     check: Callable[..., None]  # the values' ranges, without building anything
     load: Callable[..., Prior]
+    auto: frozenset[str] = frozenset()  # numeric parameters that may also be "auto"
 
 
-def _informed(model: str | None, sigma: float) -> Prior:
+AUTO = "auto"
+SIGMA_AUTO_START_MPS = 0.5  # where sigma=auto starts: the paper's hand-tuned spread
+
+
+def _informed(model: str | None, sigma: float | str) -> Prior:
     from agent.priors.informed import InformedPrior  # loads onnxruntime only when asked for
 
-    return InformedPrior(model=model, sigma_mps=sigma)
+    if sigma == AUTO:
+        return InformedPrior(model=model, sigma_mps=SIGMA_AUTO_START_MPS, adaptive=True)
+    return InformedPrior(model=model, sigma_mps=float(sigma))
 
 
 _KINDS: dict[str, _Kind] = {
@@ -66,7 +73,10 @@ _KINDS: dict[str, _Kind] = {
         lambda sigma, eps: GaussianPrior(sigma_mps=sigma, eps_mps=eps),
     ),
     "informed": _Kind(
-        {"model": None, "sigma": 0.5}, lambda model, sigma: check_informed(sigma), _informed
+        {"model": None, "sigma": 0.5},
+        lambda model, sigma: sigma == AUTO or check_informed(sigma),
+        _informed,
+        auto=frozenset({"sigma"}),
     ),
 }
 
@@ -139,7 +149,9 @@ def _from_parts(text: str, kind: str, raw: Mapping[str, Any]) -> PriorSpec:
         )
     params: dict[str, float | str | None] = {}
     for name, default in allowed.items():
-        if isinstance(default, float):
+        if name in _KINDS[kind].auto and str(raw.get(name, "")).strip() == AUTO:
+            params[name] = AUTO
+        elif isinstance(default, float):
             params[name] = _number(text, name, raw.get(name, default))
         else:
             value = raw.get(name, default)

@@ -9,51 +9,7 @@ import pytest
 from agent.priors.informed import default_model_path
 from tests.support.bus import child_env, free_endpoint
 from tests.support.clis import console
-
-
-def coord(bus, *args, timeout=30):
-    cmd = console("coordinator", "coordinator.cli")
-    connect = ["--connect", bus.endpoint] if bus is not None else []
-    return subprocess.run(
-        [*cmd, *args, *connect],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        stdin=subprocess.DEVNULL,
-        env=child_env(),
-    )
-
-
-@pytest.fixture
-def run(bus):
-    bus.world("swap-gap", "--steps", "100000")
-    bus.agent("cf1", "swap-gap", "--max-rate-hz", "20")
-    bus.agent("cf2", "swap-gap", "--max-rate-hz", "20")
-    bus.wait_status(
-        lambda s: {"cf1", "cf2"} <= set(s) and all(st.plan_seq > 3 for st in s.values())
-    )
-    return bus
-
-
-def plans_prior_ids(bus, agent, n=5, timeout=5.0):
-    from bus_schemas import keys
-    from bus_schemas.messages import Plan, decode
-
-    got = []
-    sub = bus.router.declare_subscriber(
-        keys.plan(agent), lambda s: got.append(decode(s.payload.to_bytes(), Plan, key="k").prior_id)
-    )
-    t_end = time.monotonic() + timeout
-    while len(got) < n and time.monotonic() < t_end:
-        time.sleep(0.02)
-    sub.undeclare()
-    return got
-
-
-def status_json(bus):
-    out = coord(bus, "status", "--json")
-    assert out.returncode == 0, out.stderr
-    return {a["id"]: a for a in json.loads(out.stdout)["agents"]}, json.loads(out.stdout)["world"]
+from tests.support.ops import coord, plans_prior_ids, status_json
 
 
 def test_status_lists_every_agent_with_its_fields(run):
