@@ -732,7 +732,7 @@ def config_from_args(args: argparse.Namespace) -> NodeConfig:
         goal=None if args.goal is None else check_point(args.goal, "--goal"),
         seed=None if args.seed is None else check_seed(args.seed, "--seed"),
         samples=None if args.samples is None else check_samples(args.samples, "--samples"),
-        bus=bus_from_args(args),
+        bus=bus_from_args(args, identity=args.id),
         exit_when_done=args.exit_when_done,
         map_timeout_s=args.map_timeout_s,
         max_rate_hz=args.max_rate_hz,

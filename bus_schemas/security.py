@@ -15,6 +15,8 @@ them in depth (signature, expiry, key match).
   certificate's SAN must hold the host or address clients dial).
 * The router admits only certificates of the CA, and its ACL (`acl_rules`) decides, by the
   client certificate's CN, what each identity may do. Default deny.
+* Publishers need to hear of subscribers: the ACL lets every client receive the declarations
+  of subscribers and queryables, or declared publishers and queriers would send nothing.
 * Denials are silent: a denied put returns normally and reaches nobody; a denied query returns
   at once with zero replies, as if nobody served the key; a denied token or queryable is
   declared without error and nobody sees it. Non-coordinators must query the exact key
@@ -86,7 +88,8 @@ def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
 
     * everyone (coordinator, world, deploy, the agents): declare subscribers and liveliness
       subscribers and send liveliness queries on ``ibr/**``; query ``ibr/world/map``; receive
-      (egress) puts, deletes, tokens, queries and replies on ``ibr/**``;
+      (egress) puts, deletes, tokens, queries, replies, and the declarations of subscribers and
+      queryables on ``ibr/**``;
     * ``coordinator``: query ``ibr/world/cmd``, ``ibr/deploy/cmd`` and ``ibr/agent/*/cmd``;
     * ``world``: put ``ibr/world/state``; serve (queryable and reply) ``ibr/world/map`` and
       ``ibr/world/cmd``;
@@ -98,8 +101,15 @@ def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
     queryable's owner, reply ingress for the replier, reply egress for the querier); egress is
     granted broadly on ``ibr/**`` because queries only reach queryables whose declaration passed
     ingress, and a narrow egress would break the coordinator's wildcard queries. The per-owner
-    reply rule is what stops an agent answering another agent's commands. ``router`` is in no
-    subject: a client with the router's certificate may do nothing.
+    reply rule is what stops an agent answering another agent's commands.
+
+    The egress of ``declare_subscriber`` and ``declare_queryable`` is required: a declared
+    `Publisher` (and a `Querier`) sends only once the router has told its session of a
+    matching subscriber (queryable); without those two the processes' publishers, which is
+    how the world, the agents and the bridge publish, stay silent while ``session.put`` works.
+    It lets each client learn which keys others subscribe to; everyone may subscribe to
+    everything anyway. ``router`` is in no subject: a client with the router's certificate
+    may do nothing.
 
     Raises:
         BusConfigError: an agent id is invalid, reserved, or listed twice.
@@ -116,7 +126,15 @@ def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
         ),
         _rule(
             "everyone.receive",
-            ["put", "delete", "liveliness_token", "query", "reply"],
+            [
+                "put",
+                "delete",
+                "liveliness_token",
+                "query",
+                "reply",
+                "declare_subscriber",
+                "declare_queryable",
+            ],
             "egress",
             [all_keys],
         ),

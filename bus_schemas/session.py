@@ -1,6 +1,7 @@
 """The one helper that opens a Zenoh session from the flags every process shares.
 
     --mode client|peer|router   --connect ENDPOINT ...   --listen ENDPOINT ...   --config FILE
+    --keys DIR --identity NAME  (the secured bus: mutual TLS and the router's ACL)
 
 The default is the embedded bus: a client of ``tcp/127.0.0.1:7447``, where `coordinator
 launch` (or `coordinator bus`) runs the router. Multicast scouting is off, shared memory is off
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 DEFAULT_PORT = 7447
@@ -30,7 +31,10 @@ class BusConfig:
 
     Attributes:
         mode: Zenoh mode. connect: endpoints to connect to. listen: endpoints to listen on.
-        config_file: a Zenoh JSON5 config applied first; the flags override it.
+        config_file: a Zenoh JSON5 config applied first (see `zenoh_config` for how it and the
+            flags combine). keys_dir, identity: the secured bus (mutual TLS and the router's
+            ACL, `bus_schemas.security`): the key set and this process's identity in it.
+        extra: further (json5 key, json5 value) pairs, applied last.
     """
 
     mode: str = "client"
@@ -39,17 +43,38 @@ class BusConfig:
     config_file: Path | None = None
     lease_ms: int = 1000
     extra: tuple[tuple[str, str], ...] = field(default=())
+    keys_dir: Path | None = None
+    identity: str | None = None
+    endpoints_from_file: bool = False  # no --connect/--listen: the config file's are used
+
+    @property
+    def secured(self) -> bool:
+        return self.keys_dir is not None
 
 
-def router_config(endpoint: str = DEFAULT_ENDPOINT) -> BusConfig:
-    """A router listening on ``endpoint`` (what `coordinator launch` runs)."""
-    return BusConfig(mode="router", connect=(), listen=(endpoint,))
+def router_config(
+    endpoint: str = DEFAULT_ENDPOINT,
+    *,
+    keys_dir: Path | None = None,
+    agent_ids: tuple[str, ...] = (),
+) -> BusConfig:
+    """A router listening on ``endpoint`` (what `coordinator launch` and `coordinator bus` run);
+    with ``keys_dir``, secured: mutual TLS as the ``router`` identity and the ACL for
+    ``agent_ids``."""
+    bus = BusConfig(mode="router", connect=(), listen=(endpoint,))
+    if keys_dir is None:
+        return bus
+    from bus_schemas.security import secure_bus
+
+    bus = secure_bus(bus, keys_dir, "router", agent_ids)
+    return replace(bus, keys_dir=Path(keys_dir), identity="router")
 
 
-def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """The shared bus flags."""
+def add_bus_arguments(parser: argparse.ArgumentParser, *, identity: str | None = None) -> None:
+    """The shared bus flags; ``identity`` names this process's default identity on a secured
+    bus (an agent's is its id)."""
     g = parser.add_argument_group("bus (Zenoh)")
-    g.add_argument("--mode", choices=MODES, default="client", help="Zenoh mode (default: client)")
+    g.add_argument("--mode", choices=MODES, help="Zenoh mode (default: client)")
     g.add_argument(
         "--connect",
         action="append",
@@ -59,26 +84,67 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on, repeatable"
     )
-    g.add_argument("--config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
+    g.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="Zenoh JSON5 config file; the flags may not contradict it (docs/security.md)",
+    )
+    g.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="a key set (coordinator keys init): speak mutual TLS to a secured router",
+    )
+    g.add_argument(
+        "--identity",
+        metavar="NAME",
+        help="this process's identity in --keys"
+        + (f" (default: {identity})" if identity else " (default: the agent id)"),
+    )
 
 
-def bus_from_args(args: argparse.Namespace) -> BusConfig:
-    """The `BusConfig` the shared flags describe."""
+def bus_from_args(args: argparse.Namespace, *, identity: str | None = None) -> BusConfig:
+    """The `BusConfig` the shared flags describe; ``identity`` is the default for ``--keys``.
+
+    With ``--config FILE`` and no ``--connect`` or ``--listen``, the file's endpoints are used.
+
+    Raises:
+        BusConfigError: a bad endpoint, a missing file, or keys without an identity.
+    """
     connect = tuple(args.connect or ())
-    if not connect and args.mode == "client":
+    listen = tuple(args.listen or ())
+    mode = args.mode or "client"
+    from_file = args.config is not None and not connect and not listen
+    if not connect and mode == "client" and not from_file:
         connect = (DEFAULT_ENDPOINT,)
-    for ep in (*connect, *(args.listen or ())):
+    for ep in (*connect, *listen):
         if "/" not in ep:
             raise BusConfigError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447")
     if args.config is not None and not args.config.is_file():
         raise BusConfigError(f"--config: {args.config}: no such file")
-    return BusConfig(
-        mode=args.mode, connect=connect, listen=tuple(args.listen or ()), config_file=args.config
+    bus = BusConfig(
+        mode=mode,
+        connect=connect,
+        listen=listen,
+        config_file=args.config,
+        endpoints_from_file=from_file,
     )
+    keys = getattr(args, "keys", None)
+    if keys is None:
+        return bus
+    name = getattr(args, "identity", None) or identity
+    if not name:
+        raise BusConfigError("--keys needs --identity NAME")
+    if from_file:
+        raise BusConfigError("--keys needs --connect (the router's tls/ endpoint)")
+    from bus_schemas.security import secure_bus
+
+    return replace(secure_bus(bus, keys, name), keys_dir=keys, identity=name)
 
 
-def bus_to_args(bus: BusConfig) -> list[str]:
-    """Flags that give a child process the same bus."""
+def bus_to_args(bus: BusConfig, identity: str | None = None) -> list[str]:
+    """Flags that give a child process the same bus (with ``identity`` on a secured bus)."""
     out = ["--mode", bus.mode]
     for ep in bus.connect:
         out += ["--connect", ep]
@@ -86,28 +152,66 @@ def bus_to_args(bus: BusConfig) -> list[str]:
         out += ["--listen", ep]
     if bus.config_file is not None:
         out += ["--config", str(bus.config_file)]
+    if bus.keys_dir is not None:
+        out += ["--keys", str(bus.keys_dir), "--identity", identity or bus.identity or ""]
     return out
 
 
 def zenoh_config(bus: BusConfig):
-    """The `zenoh.Config` for ``bus``."""
+    """The `zenoh.Config` for ``bus``: the file first, then the flags and ``extra``.
+
+    The flags never silently overwrite the file: where the file sets ``mode``, the endpoints
+    or a key of ``extra`` to something other than Zenoh's default and the flags give another
+    value, this raises (without ``--connect``/``--listen`` the file's endpoints are used).
+    Multicast scouting off, shared memory off, the 1 s lease and gossip in peer mode are the
+    bus's policy and always set.
+
+    Raises:
+        BusConfigError: the file does not load, or it and the flags disagree.
+    """
     import zenoh
 
+    extra = list(bus.extra)
+    flags = [("mode", json.dumps(bus.mode))]
+    if not bus.endpoints_from_file:
+        flags += [
+            ("connect/endpoints", json.dumps(list(bus.connect))),
+            ("listen/endpoints", json.dumps(list(bus.listen))),
+        ]
     try:
         cfg = zenoh.Config.from_file(str(bus.config_file)) if bus.config_file else zenoh.Config()
-        cfg.insert_json5("mode", json.dumps(bus.mode))
-        cfg.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
-        cfg.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
+        if bus.config_file is not None:
+            _refuse_conflicts(cfg, [*flags, *extra], bus.config_file)
+        for key, value in flags:
+            cfg.insert_json5(key, value)
         cfg.insert_json5("scouting/multicast/enabled", "false")
         cfg.insert_json5("transport/shared_memory/enabled", "false")
         cfg.insert_json5("transport/link/tx/lease", str(int(bus.lease_ms)))
         if bus.mode == "peer":
             cfg.insert_json5("scouting/gossip/enabled", "true")
-        for key, value in bus.extra:
+        for key, value in extra:
             cfg.insert_json5(key, value)
     except zenoh.ZError as e:
         raise BusConfigError(f"bad Zenoh config: {e}") from None
     return cfg
+
+
+def _refuse_conflicts(cfg, pairs: list[tuple[str, str]], path: Path) -> None:
+    import zenoh
+
+    default = zenoh.Config()
+    for key, value in pairs:
+        in_file = cfg.get_json(key)
+        if in_file == default.get_json(key):
+            continue  # the file leaves it alone
+        probe = zenoh.Config()
+        probe.insert_json5(key, value)
+        wanted = probe.get_json(key)
+        if json.loads(in_file) != json.loads(wanted):
+            raise BusConfigError(
+                f"--config {path}: sets {key} = {in_file}, but the flags give {wanted}; "
+                "set it in one place (drop it from the file or pass the same value)"
+            )
 
 
 def open_session(bus: BusConfig):

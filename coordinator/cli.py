@@ -20,9 +20,11 @@ input, 3 a part the run needs died (the world): the summary covers what was flow
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
-from collections.abc import Sequence
+import tempfile
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +48,7 @@ OPS = (
     "estop",
     "record",
     "plot",
+    "view",
 )
 
 
@@ -78,6 +81,10 @@ class LaunchConfig:
     record: Path | None = None
     sitl: bool = False
     kl_budget_bits: float | None = None
+    secure: bool = False
+    keys: Path | None = None
+    view: bool = False
+    view_save: Path | None = None
 
 
 class CliError(Exception):
@@ -97,6 +104,14 @@ def launch(cfg: LaunchConfig) -> int:
         raise CliError(
             "--lockstep selects the distributed world's clock; drop it with --in-process"
         )
+    if (cfg.view or cfg.view_save) and cfg.in_process:
+        raise CliError("--view shows the bus of a distributed run: drop --in-process")
+    if cfg.view_save is not None and not cfg.view_save.parent.is_dir():
+        raise CliError(f"--view-save: folder {str(cfg.view_save.parent)!r} does not exist")
+    if (cfg.secure or cfg.keys) and cfg.in_process:
+        raise CliError("--secure secures the bus of a distributed run: drop --in-process")
+    if cfg.keys is not None and not cfg.secure:
+        raise CliError("--keys selects the key set of --secure: add --secure")
     if cfg.sitl and (cfg.in_process or cfg.lockstep):
         raise CliError(
             "--sitl flies simulated Crazyflies in real time: drop --in-process and --lockstep"
@@ -121,12 +136,13 @@ def launch(cfg: LaunchConfig) -> int:
     from coordinator.summary import format_summary
 
     try:
-        with stop_on_signals() as stop:
+        with stop_on_signals() as stop, contextlib.ExitStack() as stack:
             if cfg.in_process:
                 _, summary = run_in_process(scenario, progress=cfg.progress, stop=stop)
             else:
                 from coordinator.launch import DistributedRun, LaunchError, run_distributed
 
+                keys = stack.enter_context(_run_keys(cfg, scenario.ids))
                 run = DistributedRun(
                     scenario_arg=cfg.scenario,
                     scenario=scenario.with_overrides(order="simultaneous"),
@@ -141,6 +157,9 @@ def launch(cfg: LaunchConfig) -> int:
                     record=cfg.record,
                     sitl=cfg.sitl,
                     kl_budget_bits=cfg.kl_budget_bits,
+                    keys_dir=keys,
+                    view=cfg.view,
+                    view_save=cfg.view_save,
                 )
                 try:
                     _, summary = run_distributed(run, stop)
@@ -162,17 +181,77 @@ def launch(cfg: LaunchConfig) -> int:
     return EXIT_PART_LOST if summary.get("part_lost") else EXIT_OK
 
 
-def run_bus(endpoint: str) -> int:
-    """`coordinator bus`: host the router until SIGINT or SIGTERM."""
+@contextlib.contextmanager
+def _run_keys(cfg: LaunchConfig, agents: list[str]) -> Iterator[Path | None]:
+    """The key set of a secured launch: ``--keys DIR`` (which must hold every agent), or a
+    fresh one in a private temp folder, removed when the run ends; None when not secured."""
+    if not cfg.secure:
+        yield None
+        return
+    from coordinator.keys import KeysError, init_keys, load_keys
+
+    try:
+        if cfg.keys is not None:
+            missing = sorted(set(agents) - set(load_keys(cfg.keys).agents))
+            if missing:
+                raise CliError(
+                    f"--keys {cfg.keys}: no identity for {', '.join(missing)} "
+                    f"(coordinator keys add {cfg.keys} --agents {','.join(missing)})"
+                )
+            yield cfg.keys
+            return
+        with tempfile.TemporaryDirectory(prefix="ibr-keys-") as tmp:
+            folder = Path(tmp) / "keys"
+            init_keys(folder, agents)
+            yield folder
+    except KeysError as e:
+        raise CliError(str(e)) from None
+
+
+def run_bus(endpoint: str, keys_dir: Path | None = None) -> int:
+    """`coordinator bus`: host the router until SIGINT or SIGTERM; with ``keys_dir``, secured:
+    clients must present a certificate of that key set's CA, and the ACL gives each identity
+    only its own rights (docs/security.md)."""
     from bus_schemas.process import stop_on_signals
     from bus_schemas.session import BusConfigError, open_session, router_config
 
+    agents: tuple[str, ...] = ()
+    if keys_dir is not None:
+        from coordinator.keys import KeysError, load_keys
+
+        try:
+            agents = tuple(load_keys(keys_dir).agents)
+        except KeysError as e:
+            raise CliError(str(e)) from None
     try:
-        with stop_on_signals() as stop, open_session(router_config(endpoint)):
-            print(f"bus: Zenoh router listening on {endpoint}; Ctrl-C stops it", file=sys.stderr)
+        bus = router_config(endpoint, keys_dir=keys_dir, agent_ids=agents)
+        with stop_on_signals() as stop, open_session(bus):
+            how = f"secured (mutual TLS, ACL for {', '.join(agents)})" if keys_dir else "plain"
+            print(
+                f"bus: Zenoh router listening on {', '.join(bus.listen)}, {how}; Ctrl-C stops it",
+                file=sys.stderr,
+            )
             stop.wait()
     except BusConfigError as e:
         raise CliError(str(e)) from None
+    return EXIT_OK
+
+
+def run_keys(args: argparse.Namespace) -> int:
+    """`coordinator keys init DIR --agents ...` and `coordinator keys add DIR --agents ...`."""
+    from coordinator.keys import KeysError, add_agents, init_keys
+
+    agents = [a for a in (args.agents or "").split(",") if a]
+    try:
+        if args.action == "init":
+            ks = init_keys(args.dir, agents, hosts=args.host or (), force=args.force)
+        else:
+            if not agents:
+                raise CliError("keys add: give --agents cf3,cf4,...")
+            ks = add_agents(args.dir, agents, force=args.force)
+    except KeysError as e:
+        raise CliError(str(e)) from None
+    print(f"{args.dir}: CA and identities {', '.join(sorted(ks.identities))}")
     return EXIT_OK
 
 
@@ -218,6 +297,18 @@ def _build_parser() -> argparse.ArgumentParser:
         help="distributed: the world waits for every agent's plan each tick (reproducible)",
     )
     la.add_argument(
+        "--view", action="store_true", help="distributed: show the run in the rerun viewer"
+    )
+    la.add_argument("--view-save", type=Path, metavar="RRD", help="distributed: save the view")
+    la.add_argument(
+        "--secure",
+        action="store_true",
+        help="distributed: a secured bus (mutual TLS, ACL); fresh keys unless --keys",
+    )
+    la.add_argument(
+        "--keys", type=Path, metavar="DIR", help="with --secure: this key set (coordinator keys)"
+    )
+    la.add_argument(
         "--sitl",
         action="store_true",
         help="fly simulated Crazyflies through cflib and the deploy bridge (docs/deploy.md)",
@@ -236,6 +327,25 @@ def _build_parser() -> argparse.ArgumentParser:
     bus.add_argument(
         "--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help="where to listen"
     )
+    bus.add_argument(
+        "--keys", type=Path, metavar="DIR", help="secure it: mutual TLS and the ACL of this key set"
+    )
+    keys = sub.add_parser(
+        "keys",
+        help="make the certificates of a secured bus",
+        description="A CA and one certificate and key per identity (coordinator, world, "
+        "deploy, router, each agent); keys are readable by their owner only.",
+    )
+    keys.add_argument("action", choices=["init", "add"], help="init a key set, or add agents")
+    keys.add_argument("dir", type=Path, metavar="DIR")
+    keys.add_argument("--agents", metavar="IDS", help="agent ids, comma-separated: cf1,cf2,...")
+    keys.add_argument(
+        "--host",
+        action="append",
+        metavar="HOST",
+        help="init: a host name or IP the router is reached at (besides 127.0.0.1), repeatable",
+    )
+    keys.add_argument("--force", action="store_true", help="replace existing files")
     la.add_argument(
         "--record", type=Path, metavar="MCAP", help="distributed: record every bus message"
     )
@@ -243,10 +353,10 @@ def _build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("status", help="the team: every agent, its prior, goal, plan age, ...")
     st.add_argument("--json", action="store_true", help="one JSON object")
-    add_bus_arguments(st)
+    add_bus_arguments(st, identity="coordinator")
     wa = sub.add_parser("watch", help="status, refreshed every second until Ctrl-C")
     wa.add_argument("--period-s", type=float, default=1.0, help="refresh period")
-    add_bus_arguments(wa)
+    add_bus_arguments(wa, identity="coordinator")
     for name, help_text in (
         ("set-prior", "swap an agent's prior at runtime"),
         ("set-beta", "change an agent's rationality level (a fixed beta: drops a budget)"),
@@ -277,11 +387,24 @@ def _build_parser() -> argparse.ArgumentParser:
         if name == "set-goal":
             c.add_argument("goal", type=float, nargs=3, metavar=("X", "Y", "Z"))
         c.add_argument("--timeout-s", type=float, default=3.0, help="wait this long for the acks")
-        add_bus_arguments(c)
+        add_bus_arguments(c, identity="coordinator")
+    vw = sub.add_parser("view", help="the run in 3D in the rerun viewer, or an .rrd file of it")
+    vw.add_argument("--save", type=Path, metavar="FILE", help="write the view to this .rrd file")
+    vw.add_argument(
+        "--spawn",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="open the rerun viewer (default: when stdout is a terminal)",
+    )
+    vw.add_argument(
+        "--duration-s", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)"
+    )
+    vw.add_argument("--port", type=int, default=9876, help="the viewer's port on 127.0.0.1")
+    add_bus_arguments(vw, identity="coordinator")
     rec = sub.add_parser("record", help="record every bus message to an MCAP file until Ctrl-C")
     rec.add_argument("file", type=Path, metavar="FILE")
     rec.add_argument("--duration-s", type=float, help="stop after this long")
-    add_bus_arguments(rec)
+    add_bus_arguments(rec, identity="coordinator")
     pl = sub.add_parser("plot", help="draw the trajectories of a recording")
     pl.add_argument("file", type=Path, metavar="FILE")
     pl.add_argument("--out", type=Path, help="PNG to write (default: FILE with .png)")
@@ -295,7 +418,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "bus":
-            return run_bus(args.listen)
+            return run_bus(args.listen, args.keys)
+        if args.command == "keys":
+            return run_keys(args)
         if args.command in OPS:
             from coordinator.opscli import run_op
 
@@ -321,6 +446,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             record=args.record,
             sitl=args.sitl,
             kl_budget_bits=args.kl_budget_bits,
+            secure=args.secure,
+            keys=args.keys,
+            view=args.view,
+            view_save=args.view_save,
         )
         return launch(cfg)
     except CliError as e:

@@ -217,13 +217,13 @@ def load_identity(dir: Path | str, name: str) -> Identity:
     root = Path(dir)
     if not root.is_dir():
         raise KeysError(root, "no such key directory (create one with init_keys)")
-    if name != CA and name not in RESERVED:
+    if not isinstance(name, str) or name.lower() == CA:
+        raise KeysError(root / f"{name}.pem", f"{name!r} is not an identity (the CA is 'ca')")
+    if name not in RESERVED:
         try:
             validate_agent_id(name)
         except InvalidAgentIdError as e:
             raise KeysError(root / f"{name}.pem", f"not an identity: {e}") from None
-    if name == CA:
-        raise KeysError(root / "ca.pem", "'ca' is the CA, not an identity")
     ca_path, cert_path, key_path = root / f"{CA}.pem", root / f"{name}.pem", root / f"{name}.key"
     ca_cert = _read_cert(ca_path)
     _check_ca(ca_path, ca_cert)

@@ -60,6 +60,9 @@ class DistributedRun:
     record: Path | None = None
     sitl: bool = False
     kl_budget_bits: float | None = None
+    keys_dir: Path | None = None  # a secured run: mutual TLS and the router's ACL
+    view: bool = False  # show the run live in the rerun viewer
+    view_save: Path | None = None  # and/or save that view to an .rrd file
 
     @property
     def clock(self) -> str:
@@ -114,7 +117,11 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
     The overrides go to the world, which serves them in its map; each agent builds itself from
     that map.
     """
-    bus = bus_to_args(BusConfig(mode="client", connect=(run.endpoint,)))
+    client = BusConfig(mode="client", connect=(run.endpoint,), keys_dir=run.keys_dir)
+
+    def bus(identity: str) -> list[str]:
+        return bus_to_args(client, identity)
+
     py = [sys.executable, "-m"]
     cmds: dict[str, list[str]] = {}
     world = [
@@ -157,7 +164,7 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
     ):
         if value is not None:
             world += [flag, str(value)]
-    cmds["world"] = world + bus
+    cmds["world"] = world + bus("world")
     for a in run.scenario.ids:
         cmds[a] = [
             *py,
@@ -167,11 +174,13 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
             "--scenario",
             run.scenario.name,
             "--exit-when-done",
-            *bus,
+            *bus(a),
         ]
     if run.sitl:
         flight = str(tmpdir / "flight.json")
-        cmds["deploy"] = [*py, "deploy.cli", "fly", str(fleet), "--summary", flight, *bus]
+        cmds["deploy"] = [
+            *py, "deploy.cli", "fly", str(fleet), "--summary", flight, *bus("deploy")
+        ]  # fmt: skip
     return cmds
 
 
@@ -318,17 +327,26 @@ def run_distributed(
         record_path = tmpdir / "run.json"
         flight_path = tmpdir / "flight.json"
         try:
-            router = open_session(router_config(run.endpoint))
+            router = open_session(
+                router_config(run.endpoint, keys_dir=run.keys_dir, agent_ids=tuple(s.ids))
+            )
         except BusConfigError as e:
             raise LaunchError(
                 f"{e}\n(is another run using {run.endpoint}? pass --listen tcp/127.0.0.1:PORT)"
             ) from None
         with router:
-            recorder = None
+            recorder = viewer = None
             if run.record is not None:
                 from coordinator.record import Recorder
 
                 recorder = Recorder(router, run.record)
+            if run.view or run.view_save is not None:
+                from coordinator.view import ViewError, ViewThread
+
+                try:
+                    viewer = ViewThread(router, save=run.view_save, spawn=run.view)
+                except ViewError as e:
+                    raise LaunchError(f"--view: {e}") from None
             t0 = time.monotonic()
             team = _Team(child_commands(run, tmpdir), tmpdir)
             try:
@@ -342,6 +360,8 @@ def run_distributed(
                 team.close()
                 if recorder is not None:
                     recorder.close()
+                if viewer is not None:
+                    viewer.close()
             wall = time.monotonic() - t0
             part_lost = ""
             if world.returncode != 0 or not record_path.exists():
@@ -370,6 +390,7 @@ def run_distributed(
     summary = summarize(s, result, mode=run.mode, wall_time_s=wall, airborne=airborne)
     summary["end_reason"] = record["reason"]
     summary["part_lost"] = part_lost
+    summary["secured"] = run.keys_dir is not None
     summary["lost_agents"] = record["lost_at_step"]
     summary["world_bad_messages"] = record["bad_messages"]
     summary["agent_errors"] = agent_errors

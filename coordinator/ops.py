@@ -193,6 +193,10 @@ def format_status(snap: dict[str, Any]) -> str:
     """The snapshot as a table for people."""
     w = snap["world"]
     lines = []
+    b = snap.get("bus")
+    if b is not None:
+        how = f"secured (mutual TLS) as {b['identity']}" if b["secured"] else "not secured"
+        lines.append(f"bus: {', '.join(b['endpoints'])}, {how}")
     if w is None:
         lines.append("world: none on the bus")
     else:

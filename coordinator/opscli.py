@@ -9,11 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 from bus_schemas.messages import Command
 from bus_schemas.process import stop_on_signals
-from bus_schemas.session import BusConfigError, bus_from_args, open_session
+from bus_schemas.session import BusConfig, BusConfigError, bus_from_args, open_session
 from coordinator.ops import (
     OpError,
     OpInputError,
@@ -32,8 +31,7 @@ def _err(msg: str, code: int) -> int:
     return code
 
 
-def _session(args: argparse.Namespace):
-    bus = bus_from_args(args)
+def _session(bus: BusConfig):
     try:
         return open_session(bus)
     except BusConfigError as e:
@@ -53,9 +51,15 @@ def run_op(args: argparse.Namespace) -> int:
         cmd = None
         if args.command in COMMANDS:
             cmd = _build(args)  # bad input is refused before the bus is asked anything
-        with _session(args) as session:
+        bus = bus_from_args(args, identity="coordinator")
+        with _session(bus) as session:
             if args.command == "status":
                 snap = collect_status(session)
+                snap["bus"] = {
+                    "secured": bus.secured,
+                    "identity": bus.identity,
+                    "endpoints": list(bus.connect or bus.listen),
+                }
                 if snap["world"] is None and not snap["agents"]:
                     return _err("no world and no agents on the bus", EXIT_FAILED)
                 print(json.dumps(snap) if args.json else format_status(snap))
@@ -65,7 +69,12 @@ def run_op(args: argparse.Namespace) -> int:
                     else _err("no world on the bus", EXIT_FAILED)
                 )
             if args.command == "watch":
-                return _watch(session, args.period_s)
+                from coordinator.watch import run_watch
+
+                with stop_on_signals() as stop:
+                    return run_watch(session, args.period_s, stop)
+            if args.command == "view":
+                return _view(session, args)
             if args.command == "record":
                 return _record(session, args)
             return _send(session, cmd, args)
@@ -122,13 +131,34 @@ def _send(session, cmd: Command, args: argparse.Namespace) -> int:
     return EXIT_FAILED if failed else EXIT_OK
 
 
-def _watch(session, period_s: float) -> int:
+def _view(session, args: argparse.Namespace) -> int:
+    spawn = sys.stdout.isatty() if args.spawn is None else args.spawn
+    if args.save is not None and not args.save.parent.is_dir():
+        return _err(f"{args.save.parent}: no such folder", EXIT_USAGE)
+    if not spawn and args.save is None:
+        return _err("view: nothing to show: give --save FILE or --spawn", EXIT_USAGE)
+    if args.duration_s is not None and not args.duration_s > 0:
+        return _err("--duration-s must be > 0", EXIT_USAGE)
+    try:
+        from coordinator.view import ViewError, run_view
+    except ImportError:
+        return _err("coordinator view needs rerun-sdk: pip install -e '.[view]'", EXIT_USAGE)
     with stop_on_signals() as stop:
-        while not stop.is_set():
-            snap = collect_status(session, wait_s=min(1.0, period_s))
-            sys.stdout.write("\x1b[2J\x1b[H" if sys.stdout.isatty() else "\n")
-            print(time.strftime("%H:%M:%S"), format_status(snap), sep="\n", flush=True)
-            stop.wait(period_s)
+        try:
+            st = run_view(
+                session,
+                save=args.save,
+                spawn=spawn,
+                stop=stop,
+                duration_s=args.duration_s,
+                port=args.port,
+            )
+        except ViewError as e:
+            return _err(str(e), EXIT_FAILED)
+    print(
+        f"view: {st.world_states} world states, {st.plans} plans, {st.bad_total} bad, "
+        f"{st.dropped} dropped" + (f"; saved to {args.save}" if args.save else "")
+    )
     return EXIT_OK
 
 

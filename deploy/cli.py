@@ -316,7 +316,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     f.add_argument("--summary", type=Path, metavar="JSON", help="write the flight summary here")
     f.add_argument("-v", "--verbose", action="store_true", help="log more")
-    add_bus_arguments(f)
+    add_bus_arguments(f, identity="deploy")
     args = p.parse_args(argv)
     logging.basicConfig(
         level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s"
@@ -333,7 +333,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with stop_on_signals() as stop:
             return fly(
                 fleet,
-                bus_from_args(args),
+                bus_from_args(args, identity="deploy"),
                 args.allow_partial,
                 stop,
                 map_timeout_s=args.map_timeout_s,

@@ -571,7 +571,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="mocap: likewise for the acceleration",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log more")
-    add_bus_arguments(p)
+    add_bus_arguments(p, identity="world")
     args = p.parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
@@ -596,7 +596,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             record=args.record,
             deadline_s=args.deadline_s,
             start_timeout_s=args.start_timeout_s,
-            bus=bus_from_args(args),
+            bus=bus_from_args(args, identity="world"),
             mode=args.world_mode,
             mocap_type=args.mocap_type,
             mocap_host=args.mocap_host,
