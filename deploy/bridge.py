@@ -44,12 +44,21 @@ class DroneLink:
     closes its link. Closing a link sends a zero setpoint, which cuts the motors: land first.
     """
 
-    def __init__(self, cfg: DroneConfig, cf, close: Callable[[], None]) -> None:
+    def __init__(
+        self,
+        cfg: DroneConfig,
+        cf,
+        close: Callable[[], None],
+        param_types: dict[str, str] | None = None,
+    ) -> None:
         self.cfg, self.cf, self._close = cfg, cf, close
+        self.param_types = param_types or {}  # name -> cflib's struct type, from the TOC
 
     def apply_params(self) -> None:
+        """Set the fleet file's firmware parameters, each written the way the firmware's
+        parameter table types it (cflib's ``set_value`` takes text and parses it by type)."""
         for name, value in self.cfg.params.items():
-            self.cf.param.set_value(name, str(value))
+            self.cf.param.set_value(name, param_text(value, self.param_types.get(name)))
 
     def arm(self, on: bool) -> None:
         self.cf.supervisor.send_arming_request(on)
@@ -143,7 +152,49 @@ def cflib_factory(cfg: DroneConfig, timeout_s: float) -> DroneLink:
             scf.close_link()
         why = _short(str(err[0])) if err else f"no answer within {timeout_s:g} s"
         raise LinkError(f"{cfg.id} ({cfg.uri}): {why}")
-    return DroneLink(cfg, scf.cf, scf.close_link)
+    types, problems = param_check(scf.cf, cfg.params)
+    if problems:
+        scf.close_link()  # on the ground: nothing flies with a parameter it does not have
+        raise LinkError(f"{cfg.id} ({cfg.uri}): firmware parameters: " + "; ".join(problems))
+    return DroneLink(cfg, scf.cf, scf.close_link, types)
+
+
+_INT_TYPES = {"<b", "<B", "<h", "<H", "<i", "<I", "<q", "<Q"}
+
+
+def param_text(value: object, pytype: str | None) -> str:
+    """``value`` as the text cflib's ``set_value`` parses for a parameter of ``pytype``."""
+    if pytype in _INT_TYPES and isinstance(value, float) and value.is_integer():
+        return str(int(value))  # 2.0 in a fleet file, for a uint8 parameter: "2"
+    return str(value)
+
+
+def param_check(cf, params: dict[str, object]) -> tuple[dict[str, str], list[str]]:
+    """The fleet's parameters against the drone's parameter table (after connecting).
+
+    Returns:
+        ``(types, problems)``: each parameter's type as cflib has it, and one line per name
+        the firmware does not have, cannot write, or cannot hold (a fraction for an integer).
+    """
+    from cflib.crazyflie.param import ParamTocElement
+
+    types, problems = {}, []
+    missing = []
+    for name, value in params.items():
+        el = cf.param.toc.get_element_by_complete_name(name)
+        if el is None:
+            missing.append(name)
+            continue
+        types[name] = el.pytype
+        if el.access == ParamTocElement.RO_ACCESS:
+            problems.append(f"{name} is read-only")
+        elif el.pytype in _INT_TYPES and not (
+            isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+        ):
+            problems.append(f"{name} is an integer in the firmware, got {value!r}")
+    if missing:
+        problems.insert(0, "not in its parameter table: " + ", ".join(sorted(missing)))
+    return types, problems
 
 
 def connect_fleet(
