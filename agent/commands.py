@@ -104,15 +104,17 @@ class CommandHandler:
             raise CommandRefused("set-prior needs a prior spec")
         try:
             spec = parse_prior_spec(cmd.prior)
+            shown = str(spec)  # the operator's text: their file name, not this agent's copy
             if cmd.model is not None:
                 if spec.kind != "informed":
                     raise CommandRefused(f"a model file came with a {spec.kind!r} prior")
                 spec = spec.with_model(str(self._store_model(cmd)))
+                shown += f" (model sha256 {str(cmd.model_sha256)[:12]})"
             prior = spec.load()  # loads and checks the model, off the planning path
         except PriorSpecError as e:
             raise CommandRefused(str(e)) from None
         old = self.agent.set_prior(prior)
-        return f"prior {old} -> {prior.prior_id}"
+        return f"prior {old} -> {shown}"
 
     def _store_model(self, cmd: Command) -> Path:
         assert cmd.model is not None

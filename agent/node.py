@@ -392,7 +392,13 @@ class AgentNode:
         self.token = s.liveliness().declare_token(keys.alive(self.id))
 
     def publish_plan(
-        self, tick: int, ibr_round: int, actions: np.ndarray, positions: np.ndarray
+        self,
+        tick: int,
+        ibr_round: int,
+        actions: np.ndarray,
+        positions: np.ndarray,
+        *,
+        planned: bool = True,
     ) -> None:
         msg = Plan(
             agent_id=self.id,
@@ -409,10 +415,13 @@ class AgentNode:
             stamp_ns=time.time_ns(),
             origin=None if self.position is None else tuple(float(p) for p in self.position),
             state_stamp_ns=self.state_stamp_ns,
+            goal=tuple(float(g) for g in self.goal),
+            kl_budget_bits=self.kl_budget_bits,
         )
         self.plan_pub.put(encode(msg))
         self.seq += 1
-        self.published.append(time.monotonic())
+        if planned:  # the status's rate is the planning rate: a held drone's plans are not
+            self.published.append(time.monotonic())
 
     def publish_status(self) -> None:
         now = time.monotonic()
@@ -491,7 +500,7 @@ class AgentNode:
             positions, actions = np.tile(x, (self.H, 1)), np.zeros((self.H, 3))
         rounds = range(self.map.ibr_rounds + 1) if self.map.clock == "lockstep" else [0]
         for r in rounds:
-            self.publish_plan(t, r, actions, positions)
+            self.publish_plan(t, r, actions, positions, planned=False)
 
     def controls(self) -> tuple[Prior, float, np.ndarray]:
         """The prior, beta and goal to use for the next update (one consistent snapshot)."""
@@ -539,6 +548,7 @@ class AgentNode:
         last_tick = -1
         plan_tick = -1
         rng = None
+        said_done = False
         min_period = 1.0 / self.cfg.max_rate_hz if self.cfg.max_rate_hz > 0 else 0.0
         while not stop.is_set():
             st = self._wait_state(stop, last_tick if self.map.clock == "lockstep" else -1)
@@ -549,8 +559,17 @@ class AgentNode:
                 self.publish_status()
                 if self.cfg.exit_when_done:
                     break
+                if not said_done:
+                    print(
+                        f"agent {self.id}: the episode ended ({st.reason}); waiting for the "
+                        "next one (Ctrl-C stops, --exit-when-done exits)",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    said_done = True
                 stop.wait(0.2)
                 continue
+            said_done = False
             self.state_name = "planning"
             st_pos = self._positions_of(st)
             if self.id not in st_pos:

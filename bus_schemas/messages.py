@@ -177,6 +177,8 @@ class Plan(_Msg, kw_only=True):
         positions: (H, 3) predicted positions after each step [m]. beta, prior_id: the planner's.
         ibr_round: 0 for a warm start, then 1..N_IBR. ess: effective sample size of the update.
         kl_bits: the KL from the prior its weights spent (Eq. 3) [bits].
+        goal, kl_budget_bits: the goal [m] and the budget [bits] (None: a fixed beta) it was
+            planned with, so that the world's record says what was flown.
         stamp_ns: sender's wall clock at publication (for latency on one host).
         origin: the position it was planned from [m]; ``positions[k]`` is where the drone is
             predicted ``(k + 1) * dt_s`` after ``state_stamp_ns``, the wall-clock stamp of the
@@ -197,6 +199,8 @@ class Plan(_Msg, kw_only=True):
     stamp_ns: int = 0
     origin: Vec3 | None = None
     state_stamp_ns: int = 0
+    goal: Vec3 | None = None
+    kl_budget_bits: float | None = None
 
 
 class AgentStatus(_Msg, kw_only=True):

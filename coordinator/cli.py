@@ -7,7 +7,7 @@
     coordinator status | watch                       # the team on the bus
     coordinator set-prior | set-beta | set-budget | set-goal AGENT ...
     coordinator pause | resume | land | estop AGENT|--all
-    coordinator record FILE | plot FILE
+    coordinator record FILE | plot FILE | summary FILE
     coordinator scenarios
 
 SCENARIO is a shipped scenario's name (``coordinator scenarios`` lists them) or a TOML file.
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -48,6 +49,7 @@ OPS = (
     "estop",
     "record",
     "plot",
+    "summary",
     "view",
 )
 
@@ -166,7 +168,7 @@ def launch(cfg: LaunchConfig) -> int:
                 except LaunchError as e:
                     raise CliError(str(e)) from None
     except (RunInterruptedError, KeyboardInterrupt) as e:
-        print(f"coordinator: {e or 'interrupted'}", file=sys.stderr)
+        print(f"coordinator: {str(e) or 'interrupted'}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if cfg.plot is not None:
         from coordinator.plot import plot_summary
@@ -405,15 +407,28 @@ def _build_parser() -> argparse.ArgumentParser:
     rec.add_argument("file", type=Path, metavar="FILE")
     rec.add_argument("--duration-s", type=float, help="stop after this long")
     add_bus_arguments(rec, identity="coordinator")
-    pl = sub.add_parser("plot", help="draw the trajectories of a recording")
-    pl.add_argument("file", type=Path, metavar="FILE")
+    pl = sub.add_parser("plot", help="draw the trajectories of a recording or a run record")
+    pl.add_argument("file", type=Path, metavar="FILE", help="an MCAP recording or run.json")
     pl.add_argument("--out", type=Path, help="PNG to write (default: FILE with .png)")
+    pl.add_argument("--scenario", help="run record: its scenario file, when not a shipped one")
+    sm = sub.add_parser("summary", help="the summary of a world's run record (run.json)")
+    sm.add_argument("file", type=Path, metavar="FILE", help="sim-world --record's run.json")
+    sm.add_argument("--scenario", help="its scenario file, when not a shipped one")
+    sm.add_argument("--json", action="store_true", help="one JSON object")
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `coordinator` console script."""
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # `coordinator status | head`: the reader left; so do we, quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     try:

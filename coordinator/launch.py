@@ -387,7 +387,20 @@ def run_distributed(
                 flight = json.loads(flight_path.read_text())["drones"]
     result = record_to_result(record, len(s.ids), s.episode.horizon_steps)
     airborne = None if flight is None else airborne_mask(flight, s.ids, result.steps)
-    summary = summarize(s, result, mode=run.mode, wall_time_s=wall, airborne=airborne)
+    summary = summarize(
+        s, result, mode=run.mode, wall_time_s=wall, airborne=airborne, goals=record.get("goals")
+    )
+    in_force, changes = record.get("in_force", {}), record.get("changes", {})
+    for a in summary["agents"]:  # what was flown: the settings in force at the end
+        now = in_force.get(a["id"])
+        if now is not None:
+            a["prior"] = now["prior"]
+            a["kl_budget_bits"] = now["kl_budget_bits"]
+            if now["beta"] is not None:
+                a["beta"] = now["beta"]
+            if now["goal"] is not None:
+                a["goal"] = now["goal"]
+        a["changes"] = changes.get(a["id"], [])
     summary["end_reason"] = record["reason"]
     summary["part_lost"] = part_lost
     summary["secured"] = run.keys_dir is not None

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+from typing import Any
 
 from bus_schemas.messages import Command
 from bus_schemas.process import stop_on_signals
@@ -48,6 +50,8 @@ def run_op(args: argparse.Namespace) -> int:
     try:
         if args.command == "plot":
             return _plot(args)
+        if args.command == "summary":
+            return _summary(args)
         cmd = None
         if args.command in COMMANDS:
             cmd = _build(args)  # bad input is refused before the bus is asked anything
@@ -176,7 +180,79 @@ def _record(session, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def run_record_summary(path: Path, scenario_arg: str | None) -> tuple[Any, dict]:
+    """The scenario and the summary of a world's run record (``sim-world --record``).
+
+    Raises:
+        OpInputError: the file is not a run record, or its scenario cannot be found.
+    """
+    from coordinator.launch import record_to_result
+    from coordinator.summary import summarize
+    from scenario.files import ScenarioError, load_scenario
+
+    try:
+        record = json.loads(path.read_text())
+        name, ids = record["scenario"], record["ids"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise OpInputError(f"{path}: not a run record ({type(e).__name__}: {e})") from None
+    try:
+        scenario = load_scenario(scenario_arg or name)
+    except ScenarioError as e:
+        raise OpInputError(
+            f"{path}: its scenario {name!r}: {e} (pass --scenario FILE for a scenario file)"
+        ) from None
+    if scenario.ids != ids:
+        raise OpInputError(f"{path}: flew {ids}, scenario {scenario.name} has {scenario.ids}")
+    result = record_to_result(record, len(ids), scenario.episode.horizon_steps)
+    summary = summarize(
+        scenario,
+        result,
+        mode=f"record-{record.get('clock', '?')}",
+        wall_time_s=float(record.get("wall_time_s", 0.0)),
+        goals=record.get("goals"),
+    )
+    summary["end_reason"] = record.get("reason", "")
+    for a in summary["agents"]:
+        a["changes"] = record.get("changes", {}).get(a["id"], [])
+        now = record.get("in_force", {}).get(a["id"])
+        if now is not None:
+            a["prior"] = now["prior"]
+            if now["beta"] is not None:
+                a["beta"] = now["beta"]
+    return scenario, summary
+
+
+def _is_mcap(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(8).startswith(b"\x89MCAP")
+    except OSError:
+        return False
+
+
+def _summary(args: argparse.Namespace) -> int:
+    from coordinator.summary import format_summary
+
+    if _is_mcap(args.file):
+        return _err(
+            f"{args.file}: an MCAP recording: plot it (coordinator plot {args.file}); a summary "
+            "needs the world's run record (sim-world --record run.json)",
+            EXIT_USAGE,
+        )
+    _, summary = run_record_summary(args.file, args.scenario)
+    print(json.dumps(summary) if args.json else format_summary(summary))
+    return EXIT_OK
+
+
 def _plot(args: argparse.Namespace) -> int:
+    if not _is_mcap(args.file):  # a run record
+        from coordinator.plot import plot_summary
+
+        scenario, summary = run_record_summary(args.file, getattr(args, "scenario", None))
+        out = args.out or args.file.with_suffix(".png")
+        plot_summary(scenario, summary, out)
+        print(f"plot written to {out}")
+        return EXIT_OK
     from agent.mapview import map_obstacles
     from coordinator.plot import plot_world
     from coordinator.record import RecordingError, read_trajectories

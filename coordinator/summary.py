@@ -19,20 +19,23 @@ def summarize(
     mode: str,
     wall_time_s: float,
     airborne: np.ndarray | None = None,
+    goals: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """The summary as a JSON-ready dict.
 
     Keys: ``scenario``, ``mode``, ``seed``, ``order``, ``steps``, ``dt_s``, ``success``,
     ``collisions_total``, ``wall_time_s`` and ``agents``; each agent has ``id``, ``group``,
     ``prior``, ``beta``, ``num_samples``, ``reached_goal``, ``time_to_goal_s``, ``collisions``,
-    ``min_clearance_m``, ``final_distance_m``, ``utility``, ``mean_ess``, ``kl_budget_bits``,
+    ``min_clearance_m``, ``goal``, ``final_distance_m``, ``utility``, ``mean_ess``,
+    ``kl_budget_bits``,
     ``beta_mean`` and ``kl_bits_mean`` (the betas used and the KL spent, over the ticks [bits]),
     and ``positions``
     ((T+1) x 3). With ``airborne`` ((T+1, N) bool, flights of real or simulated Crazyflies),
-    clearance and collisions count only while each drone flew.
+    clearance and collisions count only while each drone flew. ``goals`` ((N, 3) [m]) are the
+    goals in force at the end, when an operator changed them (default: the scenario's).
     """
     world = World(scenario.obstacles, scenario.drone_radius_m)
-    goals = scenario.goals()
+    goals = scenario.goals() if goals is None else np.asarray(goals, dtype=np.float64)
     m = evaluate_trajectory(world, result.positions, goals, airborne)
     J = executed_utilities(result.positions, goals, scenario.obstacles, scenario.weights)
     dt = scenario.limits.dt_s
@@ -52,6 +55,7 @@ def summarize(
                 "min_clearance_m": None
                 if np.isnan(m.min_clearance_m[i])
                 else float(m.min_clearance_m[i]),
+                "goal": goals[i].tolist(),
                 "final_distance_m": float(m.final_distance_m[i]),
                 "utility": float(J[i]),
                 "mean_ess": float(result.ess[:, i].mean()) if result.steps else None,
@@ -85,6 +89,14 @@ def _mean(per_tick: np.ndarray | None, i: int) -> float | None:
     return float(col.mean()) if col.size else None
 
 
+def _cut(text: str, width: int) -> str:
+    """``text`` in ``width`` characters: a long prior id keeps its start and its end."""
+    if len(text) <= width:
+        return text
+    head = (width - 1) // 2
+    return text[:head] + "~" + text[-(width - 1 - head) :]
+
+
 def _clear(c: float | None) -> str:
     return "-" if c is None else f"{c:.3f}m"
 
@@ -102,7 +114,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     for a in summary["agents"]:
         t_goal = f"{a['time_to_goal_s']:.1f}s" if a["time_to_goal_s"] is not None else "-"
         lines.append(
-            f"{a['id']:<8} {a['prior']:<28} {a['beta']:>6g} {a['num_samples']:>6} "
+            f"{a['id']:<8} {_cut(a['prior'], 28):<28} {a['beta']:>6g} {a['num_samples']:>6} "
             f"{'yes' if a['reached_goal'] else 'NO':>5} {t_goal:>7} {a['collisions']:>5} "
             f"{_clear(a['min_clearance_m']):>10} {a['utility']:>10.1f}"
         )
@@ -115,4 +127,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     ]
     if summary.get("end_reason"):
         lines.append(f"ended: {summary['end_reason']}")
+    for a in summary["agents"]:
+        for c in a.get("changes") or []:
+            lines.append(f"{a['id']}: at tick {c['tick']}, {c['what']} {c['from']} -> {c['to']}")
     return "\n".join(lines)

@@ -203,6 +203,8 @@ class WorldRun:
         }
         self._pose_t: dict[str, float] = {}
         self.planner_log: list[list[list[float | None]]] = []  # per tick, per drone: beta, KL
+        self.in_force: dict[str, dict] = {}  # per drone: prior, beta, budget, goal
+        self.changes: dict[str, list[dict]] = {a: [] for a in self.ids}
 
     # --- the bus -------------------------------------------------------------------------------
     def _serve_map(self, query) -> None:
@@ -274,14 +276,29 @@ class WorldRun:
 
     # --- the clock -----------------------------------------------------------------------------
     def _wait_for_agents(self) -> None:
+        """Until every agent of the scenario holds its token (up to ``start_timeout_s``),
+        saying every 5 s which are missing."""
         t_wait = time.monotonic()
+        t_note = t_wait + 2.0
         while not self.stop.is_set() and not set(self.ids) <= self.alive.snapshot():
-            if time.monotonic() - t_wait > self.cfg.start_timeout_s:
-                missing = sorted(set(self.ids) - self.alive.snapshot())
+            missing = sorted(set(self.ids) - self.alive.snapshot())
+            now = time.monotonic()
+            if now - t_wait > self.cfg.start_timeout_s:
                 log.warning(
-                    "starting without %s: not alive after %.0f s", missing, self.cfg.start_timeout_s
+                    "starting without %s: not alive after %.0f s",
+                    ", ".join(missing),
+                    self.cfg.start_timeout_s,
                 )
                 return
+            if now >= t_note:
+                print(
+                    f"sim-world: waiting for {', '.join(missing)} "
+                    f"({now - t_wait:.0f} of {self.cfg.start_timeout_s:.0f} s); start them with "
+                    f"agent --id ID",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                t_note = now + 5.0
             self.stop.wait(0.05)
 
     def _lockstep_plans(self) -> dict[str, Plan]:
@@ -405,6 +422,7 @@ class WorldRun:
                 for a in self.ids
             ]
         )
+        self._note_changes(snapshot)
         if self.mocap is None:
             self.x, self.v, ess = step_drones(self.x, snapshot, self.ids, self.tick, self.scenario)
         else:  # the drones fly themselves: the world relays where they are
@@ -416,6 +434,31 @@ class WorldRun:
         at_goal = np.linalg.norm(self.x - self.goals, axis=1) <= tol
         self.reached[(self.reached < 0) & at_goal] = self.tick
         return ess
+
+    def _note_changes(self, snapshot: dict[str, Plan]) -> None:
+        """What each agent flies with, from its executed plan: its prior, beta or budget, and
+        goal; a change (an operator's set-prior, set-beta, set-budget, set-goal) is logged
+        with its tick, and the goal in force is the one the drone is judged against."""
+        for i, a in enumerate(self.ids):
+            p = snapshot.get(a)
+            if p is None:
+                continue
+            now = {
+                "prior": p.prior_id,
+                "beta": None if p.kl_budget_bits is not None else round(float(p.beta), 12),
+                "kl_budget_bits": p.kl_budget_bits,
+                "goal": None if p.goal is None else [float(g) for g in p.goal],
+            }
+            was = self.in_force.get(a)
+            if was is not None:
+                for k, v in now.items():
+                    if v != was[k]:
+                        self.changes[a].append(
+                            {"tick": self.tick, "what": k, "from": was[k], "to": v}
+                        )
+            self.in_force[a] = now
+            if p.goal is not None:
+                self.goals[i] = p.goal
 
     def run(self) -> dict:
         """Run the episode on the bus; return the run record."""
@@ -483,6 +526,9 @@ class WorldRun:
             "actions": np.array(acts).reshape(-1, len(self.ids), 3).tolist(),
             "ess": ess_log,
             "beta_kl": self.planner_log,
+            "in_force": self.in_force,
+            "changes": self.changes,
+            "goals": self.goals.tolist(),
             "reached_step": self.reached.tolist(),
             "lost_at_step": self.lost_at,
             "rejected_poses": {a: g.rejected for a, g in self.gates.items() if g.rejected},
@@ -624,6 +670,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if cfg.record is not None:
         cfg.record.write_text(json.dumps(record))
+    print(
+        f"sim-world: {scenario.name} ended after {record['steps']} steps: {record['reason']}"
+        + (
+            f"; run record in {cfg.record} (coordinator summary {cfg.record})" if cfg.record else ""
+        ),
+        file=sys.stderr,
+    )
     return 130 if record["reason"] == "interrupted" else 0
 
 
