@@ -107,7 +107,9 @@ class NodeConfig:
         beta, prior, goal, seed, samples, kl_budget_bits: overrides of the map's values for
             this agent (``--beta`` alone drops the map's budget).
         bus: how to reach the bus. exit_when_done: exit when the world says the episode ended.
-        max_rate_hz: free clock: plan at most this often. status_period_s: status interval.
+        max_rate_hz: free clock: plan at most this often (less when the CPU is short,
+            `PlanningRate`). publish_rate_hz: publish plans at most this often (0: two per
+            world step). status_period_s: status interval.
         map_timeout_s: wait this long for the world map. round_deadline_s: lockstep: wait this
             long for the peers' plans of a round before answering what has arrived.
     """
@@ -123,6 +125,7 @@ class NodeConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     exit_when_done: bool = False
     max_rate_hz: float = 50.0
+    publish_rate_hz: float = 0.0
     status_period_s: float = 0.5
     map_timeout_s: float = 60.0
     round_deadline_s: float = 10.0
@@ -256,6 +259,25 @@ def settings_from_map(cfg: NodeConfig, world: WorldMap) -> AgentSettings:
     )
 
 
+class PlanningRate:
+    """The planning rate, adapted to the CPU the agent gets: after each update, the wall time it
+    took against the CPU time this thread spent. When the ratio says the agent waited for a core
+    (many agents on few cores), the rate drops by a fifth; when it had the core, it climbs back
+    toward ``max_hz``. It never falls below ``min_hz`` (a plan per world step)."""
+
+    def __init__(self, max_hz: float, min_hz: float) -> None:
+        self.max_hz = max_hz if max_hz > 0 else 1000.0
+        self.min_hz = min(min_hz, self.max_hz)
+        self.hz = self.max_hz
+
+    def observe(self, wall_s: float, cpu_s: float) -> None:
+        starved = wall_s / max(cpu_s, 1e-6)
+        if starved > 2.0:
+            self.hz = max(self.min_hz, self.hz * 0.8)
+        elif starved < 1.3:
+            self.hz = min(self.max_hz, self.hz * 1.05 + 0.5)
+
+
 class AgentNode:
     """The planning loop of one agent around the pure planner core.
 
@@ -294,6 +316,8 @@ class AgentNode:
         self.kl_budget_bits = settings.kl_budget_bits
         self.beta_used = settings.beta  # the last update's beta (a budget's choice)
         self.published: deque[float] = deque(maxlen=500)
+        self.updated: deque[float] = deque(maxlen=500)  # updates whose plan was not published
+        self.rate = PlanningRate(cfg.max_rate_hz, 1.0 / world.dt_s)
         self.position: np.ndarray | None = None
         self.state_stamp_ns = 0  # wall-clock stamp of the state the plans start from
         self.tick = -1
@@ -388,8 +412,36 @@ class AgentNode:
         )
         self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
         s.declare_queryable(keys.agent_cmd(self.id), CommandHandler(self).on_query)
-        # The token goes last: whoever sees it alive can rely on the subscriptions above.
+        self.warm_up()
+        # The token goes last: whoever sees it alive can rely on the subscriptions above, and
+        # on an agent that plans at once (its kernels are compiled).
         self.token = s.liveliness().declare_token(keys.alive(self.id))
+        self.state_name = "waiting"
+
+    def warm_up(self) -> None:
+        """One update of a throw-away problem in this world, with this prior and D, before the
+        agent says it is alive: numba compiles its kernels on first use (seconds, on a cold
+        cache), and a world clock running meanwhile would leave the drone standing. Status says
+        ``warming up`` while it lasts."""
+        self.state_name = "warming up"
+        self.publish_status()
+        t0 = time.monotonic()
+        prior, beta, goal = self.controls()
+        start = np.array(next(a.start for a in self.map.agents if a.id == self.id), dtype=float)
+        problem = AgentProblem(
+            x0=start,
+            goal=goal,
+            obstacles=self.obstacles,
+            limits=self.limits,
+            weights=self.weights,
+            peers=np.tile(start + 1.0, (max(len(self.peers), 1), self.H, 1))[: len(self.peers)],
+        )
+        params = AgentParams(beta, prior, self.D, kl_budget_bits=self.kl_budget_bits)
+        # The generator is a throw-away one: the run's draws stay the run's.
+        agent_update(np.zeros((self.H, 3)), problem, params, np.random.default_rng(0))
+        plan_rollout(start, np.zeros((self.H, 3)), prior, goal, self.limits)
+        prior.reset()  # a spread that tunes itself starts the run where it was configured
+        log.info("warmed up in %.1f s", time.monotonic() - t0)
 
     def publish_plan(
         self,
@@ -425,7 +477,7 @@ class AgentNode:
 
     def publish_status(self) -> None:
         now = time.monotonic()
-        recent = [t for t in self.published if now - t <= 2.0]
+        recent = sorted(t for t in (*self.published, *self.updated) if now - t <= 2.0)
         rate = (
             (len(recent) - 1) / (recent[-1] - recent[0])
             if len(recent) > 1 and recent[-1] > recent[0]
@@ -450,6 +502,7 @@ class AgentNode:
             tick=self.tick,
             plan_seq=self.seq - 1,
             plan_rate_hz=rate,
+            plan_rate_cap_hz=self.rate.hz,
             ess=self.ess,
             kl_budget_bits=self.kl_budget_bits,
             kl_bits=self.kl_bits,
@@ -549,7 +602,9 @@ class AgentNode:
         plan_tick = -1
         rng = None
         said_done = False
-        min_period = 1.0 / self.cfg.max_rate_hz if self.cfg.max_rate_hz > 0 else 0.0
+        published_tick, last_pub = -1, 0.0
+        pub_hz = self.cfg.publish_rate_hz or 2.0 / self.limits.dt_s  # two plans a world step
+        pub_period = 1.0 / pub_hz
         while not stop.is_set():
             st = self._wait_state(stop, last_tick if self.map.clock == "lockstep" else -1)
             if st is None:
@@ -597,14 +652,22 @@ class AgentNode:
                 last_tick = t
                 self.inbox.forget_before(t)
             else:
-                t_start = time.monotonic()
+                t_start, cpu_start = time.monotonic(), time.thread_time()
                 with self.inbox.cond:
                     plans, alive = dict(self.inbox.latest), set(self.inbox.alive)
                 self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
                 ibr_round += 1
                 actions, positions = self._plan(x)
-                self.publish_plan(t, ibr_round, actions, positions)
-                stop.wait(max(0.0, min_period - (time.monotonic() - t_start)))
+                # Peers need a plan per world step, not per update: publish the first plan of
+                # each tick and then at most publish_rate_hz, so that the bus carries what it
+                # can deliver fresh (docs/runtime.md).
+                if t != published_tick or time.monotonic() - last_pub >= pub_period:
+                    self.publish_plan(t, ibr_round, actions, positions)
+                    published_tick, last_pub = t, time.monotonic()
+                else:
+                    self.updated.append(time.monotonic())
+                self.rate.observe(time.monotonic() - t_start, time.thread_time() - cpu_start)
+                stop.wait(max(0.0, 1.0 / self.rate.hz - (time.monotonic() - t_start)))
             if time.monotonic() - last_status >= self.cfg.status_period_s:
                 self.publish_status()
                 last_status = time.monotonic()
@@ -705,6 +768,12 @@ def _parser() -> argparse.ArgumentParser:
         default=d.max_rate_hz,
         help="free clock: plan at most this often",
     )
+    p.add_argument(
+        "--publish-rate-hz",
+        type=float,
+        default=d.publish_rate_hz,
+        help="publish plans at most this often (default 0: two per world step)",
+    )
     p.add_argument("--exit-when-done", action="store_true", help="exit when the episode ends")
     p.add_argument(
         "--map-timeout-s",
@@ -755,6 +824,7 @@ def config_from_args(args: argparse.Namespace) -> NodeConfig:
         exit_when_done=args.exit_when_done,
         map_timeout_s=args.map_timeout_s,
         max_rate_hz=args.max_rate_hz,
+        publish_rate_hz=args.publish_rate_hz,
     )
 
 

@@ -209,7 +209,7 @@ class AgentStatus(_Msg, kw_only=True):
     agent_id: Text
     seq: int
     stamp_ns: int
-    state: Literal["waiting", "planning", "paused", "landing", "stopped"]
+    state: Literal["warming up", "waiting", "planning", "paused", "landing", "stopped"]
     beta: float
     prior_id: Text
     prior_kind: Text
@@ -219,7 +219,8 @@ class AgentStatus(_Msg, kw_only=True):
     position: Vec3 | None = None
     tick: int = -1
     plan_seq: int = -1
-    plan_rate_hz: float = 0.0
+    plan_rate_hz: float = 0.0  # updates per second, published or not
+    plan_rate_cap_hz: float = 0.0  # the rate it allows itself, from the CPU it gets
     ess: float = 0.0
     kl_budget_bits: float | None = None  # the budget in force (None: the fixed beta)
     kl_bits: float = 0.0  # spent by the last update

@@ -308,8 +308,9 @@ class Bridge:
 
     # --- inputs ------------------------------------------------------------------------------
     def on_pose(self, drone: str, p: np.ndarray, now: float) -> bool:
-        """A motion-capture pose [m]: if plausible (`PoseGate`), it becomes the drone's position
-        and goes to it as its external position. Returns whether it was taken."""
+        """A motion-capture pose [m], taken at ``now`` (this clock): if plausible (`PoseGate`),
+        it becomes the drone's position and goes to it as its external position. Returns
+        whether it was taken."""
         d = self.drones.get(drone)
         if d is None:
             return False

@@ -135,11 +135,14 @@ class _FlightBus:
         why = self.order.check(st.epoch, st.seq, st.stamp_ns, time.time_ns())
         if why:  # counted in the deploy status; a restart (a new epoch) is followed
             return
+        # When the world took these poses, on this clock: states that arrive late and in a
+        # burst (a loaded machine) keep their spacing, for the plausibility gate.
         now = time.monotonic()
+        taken = now - min(max((time.time_ns() - st.stamp_ns) / 1e9, 0.0), 1.0)
         self.bridge.on_tick(st.tick)
         for dr in st.drones:
             if dr.tracked:  # a lost track is no pose: the safety supervisor lands the drone
-                self.bridge.on_pose(dr.id, np.array(dr.position), now)
+                self.bridge.on_pose(dr.id, np.array(dr.position), taken)
         if st.done:
             self.bridge.on_world_done(st.reason)
 

@@ -172,12 +172,16 @@ class SitlMocapClient:
                 self._last_t_ns = frame.t_ns
                 self.frames_received += 1
                 self.last_frame_monotonic = now
+                # The capture time on this process's monotonic clock: frames read late, in a
+                # burst, keep the spacing they were taken at (one host: one wall clock).
+                taken = now - min(max((time.time_ns() - frame.t_ns) / 1e9, 0.0), 1.0)
                 for bid, body in frame.bodies.items():
-                    self._latest[bid] = (np.array(body.p, dtype=float), now)
+                    self._latest[bid] = (np.array(body.p, dtype=float), taken)
                     self._frames[bid] = body
 
     def snapshot(self) -> dict[str, tuple[np.ndarray, float]]:
-        """Latest position [m] and monotonic receive time [s] of every body seen so far."""
+        """Latest position [m] of every body seen so far, and the time it was captured, on this
+        process's monotonic clock [s] (from the frame's stamp)."""
         with self._lock:
             return {k: (p.copy(), t) for k, (p, t) in self._latest.items()}
 

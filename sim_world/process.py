@@ -301,6 +301,29 @@ class WorldRun:
                 t_note = now + 5.0
             self.stop.wait(0.05)
 
+    def _wait_for_first_plans(self, t_wait: float) -> None:
+        """Free clock: the clock starts once every live agent has planned from tick 0 (the
+        state of tick 0 is published meanwhile, for them to plan from), so no drone stands
+        while the others fly."""
+        if self.cfg.clock != "free":
+            return  # lockstep waits for every plan of every tick anyway
+        last_put = 0.0
+        while not self.stop.is_set():
+            live = self.alive.snapshot()
+            with self.plans.cond:
+                ready = set(self.plans.latest)
+            waiting = sorted(live - ready)
+            if not waiting or time.monotonic() - t_wait > self.cfg.start_timeout_s:
+                if waiting:
+                    log.warning("starting without a first plan from %s", ", ".join(waiting))
+                return
+            if time.monotonic() - last_put >= 0.2:
+                if self.mocap is not None:
+                    self._read_poses()
+                self.pub.put(self._state())
+                last_put = time.monotonic()
+            self.stop.wait(0.02)
+
     def _lockstep_plans(self) -> dict[str, Plan]:
         """Wait for every live agent's final plan (round N_IBR) of this tick, up to the
         deadline, republishing the state now and then for late subscribers."""
@@ -468,11 +491,13 @@ class WorldRun:
             supervisor = Supervisor(session, self.stop, log, who="sim-world")
             supervisor.start()
             self._declare(session)
+            t_wait = time.monotonic()
             self._wait_for_agents()
             try:
                 if cfg.mode == "mocap":
                     self.mocap = open_pose_source(cfg.mocap_type, cfg.mocap_host, cfg.mocap_config)
                     self._wait_for_poses()
+                self._wait_for_first_plans(t_wait)
                 traj, acts, ess_log = [self.x.copy()], [], []
                 seen_alive = self.alive.snapshot()
                 t0 = time.monotonic()

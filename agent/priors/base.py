@@ -117,6 +117,10 @@ class Prior(ABC):
         keep theirs."""
         return None
 
+    def reset(self) -> None:
+        """Forget what `adapt` learned (a warm-up's update must not move the run's start)."""
+        return None
+
     def compiled_policy(self, goal: np.ndarray) -> MLPPolicy | None:
         """The policy as the planner's fused rollout kernel runs it, steering to ``goal``, or
         None: then the planner calls `act` step by step (or, open loop, never)."""

@@ -263,6 +263,7 @@ class InformedPrior(Prior):
         self.model = pm
         self.sigma_mps = float(sigma_mps)
         self.adaptive = adaptive  # sigma=auto: `adapt` moves sigma by each update's ESS
+        self._sigma0 = self.sigma_mps
         self.executor = "onnxruntime" if executor == "onnxruntime" or pm.mlp is None else "compiled"
         self._folded: tuple[tuple[float, ...], MLPPolicy] | None = None
 
@@ -285,6 +286,9 @@ class InformedPrior(Prior):
     def adapt(self, ess: float, D: int) -> None:
         if self.adaptive:
             self.sigma_mps = self.eps_mps = next_sigma(self.sigma_mps, ess, D)
+
+    def reset(self) -> None:
+        self.sigma_mps = self.eps_mps = self._sigma0
 
     def compiled_policy(self, goal: np.ndarray) -> MLPPolicy | None:
         """The folded MLP for the fused kernel (cached for the last goal seen), or None when the

@@ -332,6 +332,7 @@ def test_dynamics_from_the_named_configuration(tmp_path):
 
 def test_the_mock_backend_streams_the_bodies_at_their_initial_positions(tmp_path):
     import motioncapture
+
     cfg = load_mocap_config(
         write(tmp_path, nested(PARAMETERS.replace('"qualisys"', '"mock"')), "mc.yaml")
     )

@@ -28,3 +28,34 @@ def test_a_killed_agent_is_seen_to_vanish_held_by_the_world_and_reported(bus):
     gaps = np.linalg.norm(others - held[:, None, :], axis=-1)
     assert gaps.min() > 2 * 0.07
     assert rec["reason"] == "60 steps"
+
+
+def test_the_clock_starts_once_every_agent_has_planned(bus):
+    import threading
+
+    from bus_schemas import keys
+    from bus_schemas.messages import Plan, WorldState, decode
+
+    first_plan, first_tick1 = {}, []
+    lock = threading.Lock()
+
+    def on_plan(sample):
+        p = decode(sample.payload.to_bytes(), Plan, key="k")
+        with lock:
+            first_plan.setdefault(p.agent_id, p.stamp_ns)
+
+    def on_state(sample):
+        st = decode(sample.payload.to_bytes(), WorldState, key="k")
+        with lock:
+            if st.tick >= 1 and not first_tick1:
+                first_tick1.append(st.stamp_ns)
+
+    bus.router.declare_subscriber(keys.ALL_PLANS, on_plan)
+    bus.router.declare_subscriber(keys.WORLD_STATE, on_state)
+    bus.world("passage", "--steps", "20")
+    for a in ("cf1", "cf2", "cf3", "cf4", "cf5"):
+        bus.agent(a, "passage", "--exit-when-done")
+    assert bus.procs["world"].wait(timeout=120) == 0, bus.logs()
+    with lock:
+        assert set(first_plan) == {"cf1", "cf2", "cf3", "cf4", "cf5"}
+        assert first_tick1 and max(first_plan.values()) < first_tick1[0], "a drone stood"
