@@ -245,7 +245,7 @@ def _summary(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    if not _is_mcap(args.file):  # a run record
+    if not _is_mcap(args.file) and args.file.suffix != ".mcap":  # a run record
         from coordinator.plot import plot_summary
 
         scenario, summary = run_record_summary(args.file, getattr(args, "scenario", None))
