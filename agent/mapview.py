@@ -32,3 +32,9 @@ def map_weights(m: WorldMap) -> UtilityWeights:
         safety_radius_m=m.safety_radius_m,
         separation_m=m.separation_m,
     )
+
+
+def reach_m(m: WorldMap) -> float:
+    """How far another drone can be and still matter within one horizon [m]: both may close in
+    at full speed for H steps, plus the separation the reward keeps and a margin."""
+    return 2.0 * m.horizon_steps * m.dt_s * m.speed_max_mps + m.separation_m + 0.5

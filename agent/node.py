@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.commands import CommandHandler
-from agent.mapview import map_limits, map_obstacles, map_weights
+from agent.mapview import map_limits, map_obstacles, map_weights, reach_m
 from agent.planner.best_response import AgentProblem, plan_rollout
 from agent.planner.budget import check_budget
 from agent.planner.episode import plan_at_age
@@ -63,6 +63,7 @@ from bus_schemas.messages import (
 from bus_schemas.process import (
     BadMessages,
     Receiver,
+    SampleRing,
     WorldMapUnavailableError,
     fetch_world_map,
     liveliness_change,
@@ -259,6 +260,35 @@ def settings_from_map(cfg: NodeConfig, world: WorldMap) -> AgentSettings:
     )
 
 
+class Neighbourhood:
+    """The subscriptions to the plans of the drones that can reach this one.
+
+    Plans are published in the coarse cell of their drone's position (`keys.cell_of`, cells as
+    wide as `reach_m`); this agent subscribes to its own cell and the eight around it, which hold
+    every drone within reach, and moves them as it flies. The router filters the rest: far plans
+    never reach the process. The callbacks only queue a sample (the newest ``RING_PLANS`` are
+    kept); one thread decodes.
+    """
+
+    def __init__(self, session, handle, size_m: float) -> None:
+        self.session, self.size_m = session, size_m
+        self.cells: dict[str, object] = {}
+        self.receiver = SampleRing(handle, log, "plans", RING_PLANS)
+
+    def move_to(self, x: float, y: float) -> None:
+        import zenoh
+
+        want = set(keys.cells_around(x, y, self.size_m))
+        if want == set(self.cells):
+            return
+        for c in set(self.cells) - want:
+            self.cells.pop(c).undeclare()
+        for c in want - set(self.cells):
+            self.cells[c] = self.session.declare_subscriber(
+                keys.plans_in(c), self.receiver.push, allowed_origin=zenoh.Locality.REMOTE
+            )
+
+
 class PlanningRate:
     """The planning rate, adapted to the CPU the agent gets: after each update, the wall time it
     took against the CPU time this thread spent. When the ratio says the agent waited for a core
@@ -302,6 +332,7 @@ class AgentNode:
         self._prior, self.beta, self.goal = settings.prior, settings.beta, settings.goal
         self.D, self.seed = settings.num_samples, settings.seed
         self.H = world.horizon_steps
+        self.reach_m = reach_m(world)
         self.obstacles, self.limits, self.weights = (
             map_obstacles(world),
             map_limits(world),
@@ -389,27 +420,24 @@ class AgentNode:
         s = self.session
         # Rings drop the oldest samples when the planner falls behind (bus_schemas.process).
         states = s.declare_subscriber(keys.WORLD_STATE, zenoh.handlers.RingChannel(16))
-        # Our own plans need not come back to us through the router.
-        plans = s.declare_subscriber(
-            keys.ALL_PLANS,
-            zenoh.handlers.RingChannel(RING_PLANS),
-            allowed_origin=zenoh.Locality.REMOTE,
-        )
-        self.receivers = [
-            Receiver(states, self.inbox.on_state, log, "states"),
-            Receiver(plans, self.inbox.on_plan, log, "plans"),
-        ]
+        self.receivers = [Receiver(states, self.inbox.on_state, log, "states")]
+        if self.map.clock == "lockstep":  # every plan of every round: the exact, Jacobi order
+            plans = s.declare_subscriber(
+                keys.ALL_PLANS,
+                zenoh.handlers.RingChannel(RING_PLANS),
+                allowed_origin=zenoh.Locality.REMOTE,  # our own need not come back to us
+            )
+            self.receivers.append(Receiver(plans, self.inbox.on_plan, log, "plans"))
+        else:  # only the plans of drones that can reach this one (`Neighbourhood`)
+            self.neighbourhood = Neighbourhood(s, self.inbox.on_plan, self.reach_m)
+            start = next(a.start for a in self.map.agents if a.id == self.id)
+            self.neighbourhood.move_to(start[0], start[1])
+            self.receivers.append(self.neighbourhood.receiver)
         for r in self.receivers:
             r.start()
         s.liveliness().declare_subscriber(keys.ALL_ALIVE, self.inbox.on_alive, history=True)
-        self.plan_pub = s.declare_publisher(
-            keys.plan(self.id),
-            encoding="application/msgpack",
-            congestion_control=zenoh.CongestionControl.BLOCK
-            if self.map.clock == "lockstep"
-            else zenoh.CongestionControl.DROP,
-            express=True,
-        )
+        self._plan_pubs: dict[str | None, object] = {}
+        self.plan_pub_for(None if self.map.clock == "lockstep" else self._cell())
         self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
         s.declare_queryable(keys.agent_cmd(self.id), CommandHandler(self).on_query)
         self.warm_up()
@@ -417,6 +445,28 @@ class AgentNode:
         # on an agent that plans at once (its kernels are compiled).
         self.token = s.liveliness().declare_token(keys.alive(self.id))
         self.state_name = "waiting"
+
+    def _cell(self) -> str:
+        p = self.position
+        if p is None:
+            p = next(a.start for a in self.map.agents if a.id == self.id)
+        return keys.cell_of(p[0], p[1], self.reach_m)
+
+    def plan_pub_for(self, cell: str | None):
+        """The publisher of this agent's plans in ``cell`` (None: the plain key, lockstep)."""
+        import zenoh
+
+        pub = self._plan_pubs.get(cell)
+        if pub is None:
+            pub = self._plan_pubs[cell] = self.session.declare_publisher(
+                keys.plan(self.id, cell),
+                encoding="application/msgpack",
+                congestion_control=zenoh.CongestionControl.BLOCK
+                if self.map.clock == "lockstep"
+                else zenoh.CongestionControl.DROP,
+                express=True,
+            )
+        return pub
 
     def warm_up(self) -> None:
         """One update of a throw-away problem in this world, with this prior and D, before the
@@ -470,7 +520,12 @@ class AgentNode:
             goal=tuple(float(g) for g in self.goal),
             kl_budget_bits=self.kl_budget_bits,
         )
-        self.plan_pub.put(encode(msg))
+        if self.map.clock == "lockstep":
+            self.plan_pub_for(None).put(encode(msg))
+        else:  # published in the cell the drone is in; its neighbours listen there
+            cell = self._cell()
+            self.plan_pub_for(cell).put(encode(msg))
+            self.neighbourhood.move_to(self.position[0], self.position[1])
         self.seq += 1
         if planned:  # the status's rate is the planning rate: a held drone's plans are not
             self.published.append(time.monotonic())
@@ -520,16 +575,29 @@ class AgentNode:
     def _peer_array(
         self, st_pos: dict[str, np.ndarray], plans: dict[str, Plan], tick: int, alive: set[str]
     ) -> np.ndarray:
-        """(P, H, 3) predictions in map order: fresh plans shifted by age, else a fixed obstacle."""
-        out = np.empty((len(self.peers), self.H, 3))
-        for j, peer in enumerate(self.peers):
+        """(P, H, 3) predictions in map order: fresh plans shifted by age, else a fixed obstacle.
+
+        In the free clock only the peers that can reach this drone within the horizon count
+        (`reach_m`, by the world state's positions): a peer farther away adds no cost to any
+        sample, and leaving it out saves the kernel the work.
+        """
+        peers = self.peers
+        if self.map.clock == "free" and self.position is not None:
+            far = self.reach_m
+            peers = [
+                p
+                for p in peers
+                if p not in st_pos or np.linalg.norm(st_pos[p] - self.position) <= far
+            ]
+        out = np.empty((len(peers), self.H, 3))
+        for j, peer in enumerate(peers):
             p = plans.get(peer)
             age = tick - p.tick if p is not None else -1
             if p is not None and peer in alive and 0 <= age < self.H:
                 out[j] = plan_at_age(p.positions.to_numpy("positions", (self.H, 3)), age)
             else:
                 out[j] = st_pos.get(peer, np.full(3, 1e6))
-        return np.ascontiguousarray(out) if self.peers else np.zeros((0, self.H, 3))
+        return np.ascontiguousarray(out) if peers else np.zeros((0, self.H, 3))
 
     def _plan(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         prior, _, goal = self.controls()

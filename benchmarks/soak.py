@@ -3,9 +3,9 @@
     python benchmarks/soak.py                     # 30 minutes, env3-team (5 agents)
     python benchmarks/soak.py --minutes 2 --json  # the short version CI runs
 
-The world runs with a huge T and no stop at the goal, and every agent is given a new goal every
-20 s (between two opposite corners), so the team keeps planning, publishing and answering
-commands the whole time. Every 10 s each process's resident memory (RSS) and CPU share are
+The world runs with its largest T (100000 steps), and every agent is given a new goal every 20 s
+(between two opposite corners), so the team keeps planning, publishing and answering commands
+the whole time. Every 10 s each process's resident memory (RSS) and CPU share are
 sampled from /proc. The report: per process kind, RSS at the 5th minute (or, in a shorter run,
 at 40 % of it) and at the end, the growth between them, and mean CPU. A leak shows as growth;
 the goal is under 10 %.
@@ -60,7 +60,7 @@ def soak(scenario: str, minutes: float, period_s: float = 10.0) -> dict:
     ep = _free_endpoint()
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     bus = ["--connect", ep]
-    with tempfile.TemporaryDirectory() as tmp, open_session(router_config(ep)):
+    with tempfile.TemporaryDirectory(prefix="ibr-soak-") as tmp, open_session(router_config(ep)):
         procs = {
             "world": subprocess.Popen(
                 [
@@ -70,7 +70,7 @@ def soak(scenario: str, minutes: float, period_s: float = 10.0) -> dict:
                     "--scenario",
                     scenario,
                     "--steps",
-                    "10000000",
+                    "100000",
                     *bus,
                 ],
                 stdout=subprocess.DEVNULL,
@@ -93,6 +93,12 @@ def soak(scenario: str, minutes: float, period_s: float = 10.0) -> dict:
         with open_session(BusConfig(connect=(ep,))) as session:
             while time.monotonic() < t_end:
                 now = time.monotonic()
+                dead = {k: p.returncode for k, p in procs.items() if p.poll() is not None}
+                if dead:
+                    logs = "".join(
+                        f"--- {k}\n{(Path(tmp) / f'{k}.log').read_text()[-800:]}" for k in dead
+                    )
+                    raise RuntimeError(f"soak: processes died: {dead}\n{logs}")
                 if now >= next_sample:
                     for k, p in procs.items():
                         got = _sample(p.pid)

@@ -13,9 +13,10 @@ one whose poses stay implausible lands as "lost tracking", like one without pose
 persistent jump could become plausible.
 
 `StateOrder` keeps one world source's states in order: within an epoch (`WorldState.epoch`,
-drawn when a world process starts) a state's ``seq`` must grow; a new epoch announces a restart
-and is followed once the old one is quiet; a state whose wall-clock stamp is older than
-``max_age_s`` is ignored.
+drawn when a world process starts) a state's ``seq`` may not go back (one that repeats the
+newest is let through to the pose gates, so that a copy cannot crowd the original out); a new
+epoch announces a restart and is followed once the old one is quiet; a state whose wall-clock
+stamp is older than ``max_age_s`` is ignored.
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ class StateOrder:
                 self.restarts += 1  # announced, and the old world has gone quiet
                 self.old_epochs.add(self.epoch)
             self.epoch, self.seq = epoch, -1
-        if seq <= self.seq:
+        if seq < self.seq:  # older than the newest: a replay or a late one
             self.out_of_order += 1
             return "out-of-order"
         self.seq, self.last_ns = seq, now_ns

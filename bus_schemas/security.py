@@ -177,7 +177,10 @@ def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
     for a in ids:
         rules += [
             _rule(
-                f"agent.{a}.publish", ["put", "delete"], "ingress", [keys.plan(a), keys.status(a)]
+                f"agent.{a}.publish",
+                ["put", "delete"],
+                "ingress",
+                [keys.plans_of(a), keys.status(a)],
             ),
             _rule(f"agent.{a}.alive", ["liveliness_token"], "ingress", [keys.alive(a)]),
             _rule(

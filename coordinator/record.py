@@ -64,7 +64,7 @@ _SCHEMAS = {
 
 
 def _schema_for(key: str) -> str:
-    return _SCHEMAS.get(key.rsplit("/", 1)[-1], "ibr.Unknown")
+    return _SCHEMAS.get(keys.canonical(key).rsplit("/", 1)[-1], "ibr.Unknown")
 
 
 def json_message_type(key: str) -> type | None:
@@ -442,7 +442,8 @@ class Recorder:
             self.dropped += 1
 
     def _on_sample(self, sample) -> None:
-        self._put(str(sample.key_expr), sample.payload.to_bytes())
+        # A plan's cell is where it was published, not what it is: one channel per agent.
+        self._put(keys.canonical(str(sample.key_expr)), sample.payload.to_bytes())
 
     def _run(self) -> None:
         while True:

@@ -8,7 +8,8 @@
 Each experiment writes ``<out>/<name>.csv`` and ``<out>/<name>.png`` (default ``<out>`` is
 ``experiments/out``), prints its table, and checks the direction of the paper's claims. A full run
 also rewrites its section of docs/results.md, with our numbers beside the paper's. The exit code
-is 1 when a claim's direction does not hold.
+is 1 when one of the paper's claims does not hold in direction (the experiments beyond the
+paper, ``A1-budget``, ``B1-budget``, ``A3-auto``, report their own claims either way).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from experiments.beyond import a1_budget, a3_auto, b1_budget
 from experiments.common import Result, RunConfig
 from experiments.hardware import passage, swap_gap
 from experiments.report import format_result, update_results_md, write_csv
@@ -35,6 +37,9 @@ EXPERIMENTS: dict[str, Callable[[RunConfig], Result]] = {
     "B3": b3,
     "swap-gap": swap_gap,
     "passage": passage,
+    "A1-budget": a1_budget,
+    "B1-budget": b1_budget,
+    "A3-auto": a3_auto,
 }
 
 
@@ -88,15 +93,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = RunConfig(quick=args.quick, seeds=seeds, out=args.out)
     t0 = time.monotonic()
     results = run(names, cfg, update_docs=not args.quick)
-    failed = [(r.name, c.text) for r in results for c in r.claims if not c.holds]
+    failed = [(r.name, c) for r in results for c in r.claims if not c.holds]
     n_claims = sum(len(r.claims) for r in results)
     print(
         f"{len(results)} experiments in {time.monotonic() - t0:.0f} s (expert: uniform prior, "
         f"D = {EXPERT_SAMPLES}); {n_claims - len(failed)} of {n_claims} claims hold"
     )
-    for name, text in failed:
-        print(f"  does not hold: {name}: {text}")
-    return 1 if failed else 0
+    for name, c in failed:
+        print(f"  does not hold ({'the paper' if c.kind == 'paper' else 'ours'}): {name}: {c.text}")
+    # A claim of ours that does not hold is a finding; one of the paper's is a failed check.
+    return 1 if any(c.kind == "paper" for _, c in failed) else 0
 
 
 if __name__ == "__main__":

@@ -26,17 +26,17 @@ class RunConfig:
 
 
 @dataclass
-@dataclass
 class Claim:
-    """One of the paper's claims: what the paper says, what we measured, whether it holds."""
+    """One of the paper's claims (or, ``kind = "ours"``, one of ours beyond it): what the paper
+    says, what we measured, whether it holds."""
 
     text: str
     paper: str
     ours: str
     holds: bool
+    kind: str = "paper"
 
 
-@dataclass
 @dataclass
 class Result:
     name: str

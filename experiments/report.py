@@ -40,7 +40,8 @@ def format_result(res: Result) -> str:
         lines.append("| " + " | ".join(cell(r.get(c)) for c in res.columns) + " |")
     lines += ["", "| claim | paper | ours | holds |", "|---|---|---|---|"]
     for c in res.claims:
-        lines.append(f"| {c.text} | {c.paper} | {c.ours} | {'yes' if c.holds else '**no**'} |")
+        holds = "yes" if c.holds else ("no" if c.kind == "ours" else "**no**")
+        lines.append(f"| {c.text} | {c.paper} | {c.ours} | {holds} |")
     return "\n".join(lines)
 
 

@@ -23,12 +23,17 @@ def test_garbage_on_every_key_is_counted_and_never_stops_the_agents(bus):
     )
     before = {a: st.plan_seq for a, st in bus.status.items()}
     pub = bus.router
+    # Plans travel in the cells of their drones' positions; the agents listen to theirs.
+    from agent.mapview import reach_m
+    from scenario.files import load_scenario
+    from scenario.worldmap import world_map
+
+    cells = {keys.cell_of(x, y, reach_m(world_map(load_scenario("swap-gap"), "free")))
+             for x, y in ((1.5, 3.0), (6.5, 3.0))}  # fmt: skip
     for _ in range(5):
         for key in (
             keys.WORLD_STATE,
-            keys.plan("cf1"),
-            keys.plan("cf2"),
-            keys.plan("ghost"),
+            *(keys.plan(a, c) for a in ("cf1", "cf2", "ghost") for c in cells),
             keys.WORLD_MAP,
         ):
             for payload in garbage_payloads():
@@ -100,8 +105,8 @@ def test_a_plan_with_another_agents_id_on_my_key_is_refused(bus):
     bus.agent("cf2", "swap-gap")
     bus.wait_status(lambda s: "cf2" in s and s["cf2"].plan_seq > 2)
     spoof = valid_plan(agent_id="cf2")
-    for _ in range(10):
-        bus.router.put(keys.plan("cf1"), encode(spoof))
+    for _ in range(10):  # in cf2's own cell, where it listens
+        bus.router.put(keys.plan("cf1", keys.cell_of(6.5, 3.0, 9.0)), encode(spoof))
     snap = bus.wait_status(lambda s: s["cf2"].bad_messages.get("wrong-sender", 0) >= 5)
     assert snap["cf2"].plan_seq > 2
     assert msgspec.msgpack.decode(encode(spoof))["agent_id"] == "cf2"

@@ -64,10 +64,10 @@ def test_states_must_grow_within_an_epoch_and_be_fresh():
     now = 10_000_000_000
     assert o.check(7, 1, now, now) == ""
     assert o.check(7, 2, now, now) == ""
-    assert o.check(7, 2, now, now) == "out-of-order"
+    assert o.check(7, 2, now, now) == ""  # a repeat goes on to the pose gates
     assert o.check(7, 1, now, now) == "out-of-order"
     assert o.check(7, 3, now - 600_000_000, now) == "stale"
-    assert (o.out_of_order, o.stale) == (2, 1)
+    assert (o.out_of_order, o.stale) == (1, 1)
 
 
 def test_a_restart_is_followed_once_the_old_world_is_quiet_and_a_second_source_is_not():

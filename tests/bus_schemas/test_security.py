@@ -387,7 +387,10 @@ def test_the_acl_for_two_agents():
     assert len(rules) == len(acl["rules"]) and len(subjects) == len(acl["subjects"])
     for p in acl["policies"]:
         assert set(p["rules"]) <= set(rules) and set(p["subjects"]) <= set(subjects)
-    assert rules["agent.cf2.publish"]["key_exprs"] == ["ibr/agent/cf2/plan", "ibr/agent/cf2/status"]
+    assert rules["agent.cf2.publish"]["key_exprs"] == [
+        "ibr/agent/cf2/plan/**",
+        "ibr/agent/cf2/status",
+    ]
     assert rules["agent.cf1.serve"] == {
         "id": "agent.cf1.serve",
         "messages": ["declare_queryable", "reply"],

@@ -158,7 +158,8 @@ def test_a_short_run_records_json_that_validates_and_a_scene_entity_per_drone(bu
 
     world, ids, pos = read_trajectories(path)
     assert world is not None and world.scenario == "swap-gap" and ids == ["cf1", "cf2"]
-    assert pos.shape == (len(states), 2, 3)
+    # One row per tick (the world republishes tick 0 while it waits for the first plans).
+    assert pos.shape == (len({st.tick for st in states.values()}), 2, 3)
 
 
 def raw_states(by_topic):

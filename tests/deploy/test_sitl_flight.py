@@ -177,3 +177,47 @@ def test_a_killed_agent_hovers_then_lands_and_a_stopped_world_lands_the_rest(fli
     assert (land2["t_ns"] - t_world) / 1e9 < 2.0  # no poses: lost tracking after 0.3 s
     assert flight.sim.wait_event("landed", "cf2", timeout=10, since_ns=land2["t_ns"])
     assert flight.deploy.wait(timeout=30) == 0, flight.logs()
+
+
+def test_a_forged_jump_on_the_bus_never_reaches_the_drone(flight):
+    import msgspec
+    import zenoh
+
+    from bus_schemas import keys
+    from bus_schemas.messages import WorldState, decode, encode
+
+    flight.start_deploy()
+    flight.wait_airborne()
+    forger = flight.bus.client()
+    sent = []
+
+    def forge(sample):
+        # A well-formed copy of each world state, next in the world's own order, with cf1 put
+        # 7 m from where it is and the tick far ahead.
+        st = decode(sample.payload.to_bytes(), WorldState, key="k")
+        drones = [
+            msgspec.structs.replace(d, position=(9.99, 0.5, 0.5)) if d.id == "cf1" else d
+            for d in st.drones
+        ]
+        fake = msgspec.structs.replace(
+            st, drones=drones, seq=st.seq + 1, tick=1_000_000, stamp_ns=time.time_ns()
+        )
+        forger.put(keys.WORLD_STATE, encode(fake))
+        sent.append(fake.seq)
+
+    sub = forger.declare_subscriber(keys.WORLD_STATE, forge, allowed_origin=zenoh.Locality.REMOTE)
+    t0 = time.time_ns()
+    time.sleep(3.0)
+    sub.undeclare()
+    forger.close()
+    assert len(sent) > 100
+    snap = flight.sim.snapshot()
+    # cf1 flew on its real pose: no external position carried the jump (its estimate would have
+    # followed, and the drone with it), no geofence e-stop, and the bridge counted the forgeries.
+    assert snap["cf1"]["motors"] and snap["cf1"]["pos"][0] < 7.0, snap["cf1"]
+    assert abs(snap["cf1"]["est_pos"][0] - snap["cf1"]["pos"][0]) < 0.3
+    assert first(flight.events("cf1"), "estop", t0) is None
+    assert first(flight.events("cf1"), "land", t0) is None
+    st = json.loads(coordinator(flight.bus, "status", "--json").stdout)
+    row = next(r for r in st["agents"] if r["id"] == "cf1")
+    assert row["flight"]["rejected_poses"] > 50, row["flight"]

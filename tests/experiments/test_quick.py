@@ -33,8 +33,8 @@ def test_the_papers_claims_hold_in_direction(quick_results, name):
     res = next(r for r in results if r.name == name)
     assert res.claims, f"{name} checks no claim"
     for c in res.claims:
-        if (name, c.text) in KNOWN_DIFFERENCES:
-            continue
+        if (name, c.text) in KNOWN_DIFFERENCES or c.kind == "ours":
+            continue  # ours beyond the paper are findings, reported in docs/results.md
         assert c.holds, f"{name}: {c.text}: paper {c.paper}, ours {c.ours}"
 
 

@@ -27,7 +27,8 @@ def plans_prior_ids(bus, agent, n=5, timeout=5.0):
 
     got = []
     sub = bus.router.declare_subscriber(
-        keys.plan(agent), lambda s: got.append(decode(s.payload.to_bytes(), Plan, key="k").prior_id)
+        keys.plans_of(agent),
+        lambda s: got.append(decode(s.payload.to_bytes(), Plan, key="k").prior_id),
     )
     t_end = time.monotonic() + timeout
     while len(got) < n and time.monotonic() < t_end:
