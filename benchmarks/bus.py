@@ -9,10 +9,12 @@
    `Plan` (H = 20), encodes it with msgspec, and the receiver decodes and validates it (shape,
    dtype, finiteness) and reads its arrays. *Raw* sends the same number of bytes and the
    receiver only reads them. Alternating blocks, one run; the table gives p50 and p99 of each.
-2. **The running system.** The world and N agent processes (free clock, an open 20 x 20 x 4 m
-   world, D = 200) on the same router for a while; every agent reports the latency of the peer
-   plans it decoded and its planning rate in its status. N = 5 and N = 20, each with the agents'
-   default rate cap (50 plans/s) and with it off.
+2. **The running system.** The world and N agent processes (free clock) on the same router for
+   a while; every agent reports the latency of the peer plans it decoded and its planning rate
+   in its status, and /proc gives each agent's CPU share and memory. N = 5 in an open
+   20 x 20 x 4 m world (D = 200), N = 20 and 50 in the shipped crossing-20 and crossing-50
+   scenarios (D = 100, H = 10: neighbourhoods bound what each agent hears), each with the
+   agents' default rate cap (50 plans/s) and with it off.
 """
 
 from __future__ import annotations
@@ -158,9 +160,41 @@ def scenario_file(path: Path, n: int) -> Path:
     return path
 
 
+def crossing_file(path: Path, n: int) -> Path:
+    """The shipped crossing-N scenario (crossing traffic in a cluttered square, H = 10, so that
+    neighbourhoods bound what each agent hears), flown for as long as the benchmark runs."""
+    from importlib import resources
+
+    from scenario.files import _SCENARIO_DIR
+
+    text = resources.files(_SCENARIO_DIR).joinpath(f"crossing-{n}.toml").read_text()
+    text = text.replace("steps = ", "stop_at_goal = false\nsteps = 100000\n# ", 1)
+    path.write_text(text)
+    return path
+
+
+def _proc_sample(pids: list[int]) -> tuple[float, float]:
+    """Total CPU seconds and mean RSS [MB] of ``pids`` from /proc."""
+    cpu, rss = 0.0, []
+    clk, page = os.sysconf("SC_CLK_TCK"), os.sysconf("SC_PAGE_SIZE")
+    for pid in pids:
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            statm = Path(f"/proc/{pid}/statm").read_text().split()
+        except OSError:
+            continue
+        cpu += (int(stat[11]) + int(stat[12])) / clk
+        rss.append(int(statm[1]) * page / 1e6)
+    return cpu, float(np.mean(rss)) if rss else 0.0
+
+
 def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
     ep = free_endpoint()
-    scen = scenario_file(tmp / f"bench{n}.toml", n)
+    scen = (
+        scenario_file(tmp / f"bench{n}.toml", n)
+        if n <= 5
+        else crossing_file(tmp / f"crossing{n}.toml", n)
+    )
     statuses: dict[str, AgentStatus] = {}
     lock = threading.Lock()
 
@@ -203,7 +237,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                         stderr=subprocess.DEVNULL,
                     )
                 )
-            t_end = time.monotonic() + 120
+            t_end = time.monotonic() + 120 + 5 * n
             while time.monotonic() < t_end:  # wait until every agent plans
                 with lock:
                     if len(statuses) == n and all(s.plan_seq > 5 for s in statuses.values()):
@@ -211,11 +245,14 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                 time.sleep(0.1)
             with lock:
                 start = {a: s.plan_seq for a, s in statuses.items()}
+            agent_pids = [p.pid for p in procs[1:]]
+            cpu0, _ = _proc_sample(agent_pids)
             t0 = time.monotonic()
             time.sleep(seconds)
             with lock:
                 snap = dict(statuses)
             elapsed = time.monotonic() - t0
+            cpu1, rss = _proc_sample(agent_pids)
         finally:
             for p in procs:
                 p.terminate()
@@ -225,6 +262,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                 except subprocess.TimeoutExpired:
                     p.kill()
     rates = [(snap[a].plan_seq - start.get(a, 0)) / elapsed for a in snap]
+    updates = [s.plan_rate_hz for s in snap.values()]
     p50 = [s.peer_latency_p50_ms for s in snap.values() if s.peer_latency_p50_ms is not None]
     p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms is not None]
     return {
@@ -233,6 +271,9 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         "seconds": round(elapsed, 1),
         "plans_per_s_min": round(min(rates), 1),
         "plans_per_s_median": round(float(np.median(rates)), 1),
+        "updates_per_s_median": round(float(np.median(updates)), 1),
+        "cpu_per_agent_pct": round(100 * (cpu1 - cpu0) / elapsed / max(n, 1), 1),
+        "rss_mb_per_agent": round(rss, 1),
         "latency_p50_ms_median": round(float(np.median(p50)), 3),
         "latency_p99_ms_median": round(float(np.median(p99)), 3),
         "latency_p99_ms_max": round(float(np.max(p99)), 3),
@@ -248,6 +289,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument(
+        "--agents",
+        default="5,20,50",
+        help="team sizes, comma-separated (5: an open world; 20, 50: the crossing-N scenarios)",
+    )
     args = ap.parse_args(argv)
     count, blocks, seconds = (500, 2, 5.0) if args.quick else (2000, 3, 15.0)
     ep = free_endpoint()
@@ -266,8 +312,9 @@ def main(argv: list[str] | None = None) -> int:
         }
     pair["ratio_p50"] = round(pair["ours"]["p50_ms"] / pair["raw"]["p50_ms"], 2)
     pair["ratio_p99"] = round(pair["ours"]["p99_ms"] / pair["raw"]["p99_ms"], 2)
+    sizes = [int(x) for x in args.agents.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
-        systems = [run_system(n, seconds, Path(tmp), cap) for n in (5, 20) for cap in (50.0, 0.0)]
+        systems = [run_system(n, seconds, Path(tmp), cap) for n in sizes for cap in (50.0, 0.0)]
     out = {"pair_latency": pair, "systems": systems}
     if args.json:
         print(json.dumps(out))
@@ -281,7 +328,8 @@ def main(argv: list[str] | None = None) -> int:
         cap = "off" if not s["rate_cap_hz"] else f"{s['rate_cap_hz']:g} Hz"
         rate = (
             f"plans/s per agent median {s['plans_per_s_median']:.1f} "
-            f"(min {s['plans_per_s_min']:.1f})"
+            f"(min {s['plans_per_s_min']:.1f}), updates/s {s['updates_per_s_median']:.1f}, "
+            f"CPU {s['cpu_per_agent_pct']:.1f}%/agent, RSS {s['rss_mb_per_agent']:.0f} MB"
         )
         lat = (
             f"latency p50 {s['latency_p50_ms_median']:.3f} ms, p99 median "

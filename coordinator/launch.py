@@ -164,6 +164,8 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
     ):
         if value is not None:
             world += [flag, str(value)]
+    # A big team takes a while to start on a small machine (every process imports numba).
+    world += ["--start-timeout-s", str(max(60, 5 * len(run.scenario.ids)))]
     cmds["world"] = world + bus("world")
     for a in run.scenario.ids:
         cmds[a] = [
