@@ -333,6 +333,8 @@ class AgentNode:
         self.D, self.seed = settings.num_samples, settings.seed
         self.H = world.horizon_steps
         self.reach_m = reach_m(world)
+        # The world executes a plan this fresh; an older one leaves its drone holding.
+        self.fresh_ticks = min(world.plan_fresh_ticks, self.H - 1)
         self.obstacles, self.limits, self.weights = (
             map_obstacles(world),
             map_limits(world),
@@ -593,7 +595,7 @@ class AgentNode:
         for j, peer in enumerate(peers):
             p = plans.get(peer)
             age = tick - p.tick if p is not None else -1
-            if p is not None and peer in alive and 0 <= age < self.H:
+            if p is not None and peer in alive and 0 <= age <= self.fresh_ticks:
                 out[j] = plan_at_age(p.positions.to_numpy("positions", (self.H, 3)), age)
             else:
                 out[j] = st_pos.get(peer, np.full(3, 1e6))

@@ -104,6 +104,9 @@ class WorldMap(_Msg, kw_only=True):
 
     It is everything an agent needs to plan: the obstacles, the dynamics' limits, the reward
     weights, the episode's rounds and seed, and each drone's start, goal, beta, prior and D.
+    ``plan_fresh_ticks``: a plan older than this (world ticks since the state it was planned
+    from) is not executed, its drone holds, and its peers treat it as an obstacle: a plan made
+    from a state that old no longer starts where the drone is.
     An agent builds itself from it alone; it never reads the scenario file.
     """
 
@@ -131,6 +134,7 @@ class WorldMap(_Msg, kw_only=True):
     goal_tolerance_m: float
     clock: Literal["free", "lockstep"]
     seed: Annotated[int, msgspec.Meta(ge=0)] = 0
+    plan_fresh_ticks: Annotated[int, msgspec.Meta(ge=0, le=MAX_HORIZON)] = 3
     agents: Annotated[list[AgentEntry], msgspec.Meta(max_length=MAX_AGENTS)]
 
 

@@ -91,6 +91,7 @@ class _Planner(msgspec.Struct, forbid_unknown_fields=True):
     goal_tolerance_m: Positive = 0.3
     stop_at_goal: bool = True
     seed: Annotated[int, msgspec.Meta(ge=0, le=MAX_SEED)] = 0
+    plan_fresh_ticks: Annotated[int, msgspec.Meta(ge=0, le=MAX_HORIZON)] = 3
 
 
 class _Utility(msgspec.Struct, forbid_unknown_fields=True):
@@ -406,6 +407,7 @@ def _build(source: str, raw: _File) -> Scenario:
         goal_tolerance_m=pl.goal_tolerance_m,
         stop_at_goal=pl.stop_at_goal,
         seed=pl.seed,
+        plan_fresh_ticks=pl.plan_fresh_ticks,
     )
     return Scenario(
         name=raw.name,

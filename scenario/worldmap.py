@@ -29,6 +29,7 @@ def world_map(scenario: Scenario, clock: str) -> WorldMap:
         goal_tolerance_m=ep.goal_tolerance_m,
         clock=clock,
         seed=ep.seed,
+        plan_fresh_ticks=ep.plan_fresh_ticks,
         agents=[
             AgentEntry(
                 id=a.id,

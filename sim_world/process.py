@@ -152,7 +152,8 @@ class _Alive:
 def step_drones(
     x: np.ndarray, plans: dict[str, Plan], ids: list[str], tick: int, scenario: Scenario
 ) -> tuple[np.ndarray, np.ndarray, list[float]]:
-    """Apply each drone's latest plan, shifted by its age; hold without a fresh one.
+    """Apply each drone's latest plan, shifted by its age; hold without a fresh one (a plan
+    older than ``plan_fresh_ticks`` no longer starts where its drone is).
 
     Returns:
         ``(x, v, ess)``: (N, 3) new positions [m], (N, 3) the commands applied [m/s], and each
@@ -164,7 +165,7 @@ def step_drones(
     for i, agent in enumerate(ids):
         p = plans.get(agent)
         age = tick - p.tick if p is not None else -1
-        if p is not None and 0 <= age < H:
+        if p is not None and 0 <= age <= min(scenario.episode.plan_fresh_ticks, H - 1):
             a[i] = plan_at_age(p.actions.to_numpy("actions", (H, 3)), age)[0]
         ess.append(float(p.ess) if p is not None else 0.0)
     a = clip_speed(a, scenario.limits)  # plans are decoded untrusted input: keep them feasible

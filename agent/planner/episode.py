@@ -26,6 +26,9 @@ class EpisodeConfig:
         goal_tolerance_m: an agent within this distance of its goal has reached it.
         stop_at_goal: end the episode once every agent is within tolerance at once.
         seed: run seed; agent i plans tick t with ``agent_rng(seed, id_i, t)``.
+        plan_fresh_ticks: distributed runs: a plan older than this many ticks is not executed
+            (its drone holds) and counts as an obstacle to its peers (in-process plans are
+            always of the current tick).
     """
 
     steps: int = 80
@@ -36,6 +39,7 @@ class EpisodeConfig:
     goal_tolerance_m: float = 0.3
     stop_at_goal: bool = True
     seed: int = 0
+    plan_fresh_ticks: int = 3
 
 
 @dataclass(frozen=True)

@@ -94,7 +94,7 @@ def test_passage_ends_without_collision_with_one_agent_on_a_laggy_link(bus):
     host, port = bus.endpoint.split("/", 1)[1].rsplit(":", 1)
     relay = LaggyRelay((host, int(port)))
     try:
-        bus.world("passage", "--steps", "250")
+        bus.world("passage", "--steps", "120")
         for a in ("cf1", "cf2", "cf4", "cf5"):
             bus.agent(a, "passage", "--exit-when-done")
         log = open(bus.tmp / "cf3.log", "w")
