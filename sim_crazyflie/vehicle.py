@@ -619,17 +619,8 @@ class Vehicle:
         """
         self.count("hlc", name)
         h, t = self.hlc, self.t
-        if name == "takeoff":
-            ret = h.takeoff(
-                kw["height"],
-                kw.get("yaw", 0.0),
-                kw.get("use_current_yaw", False),
-                kw["duration"],
-                t,
-                kw.get("group_mask", 0),
-            )
-        elif name == "land":
-            ret = h.land(
+        if name in ("takeoff", "land"):
+            ret = getattr(h, name)(
                 kw["height"],
                 kw.get("yaw", 0.0),
                 kw.get("use_current_yaw", False),

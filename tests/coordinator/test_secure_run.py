@@ -7,7 +7,7 @@ import sys
 import time
 
 from tests.support.bus import child_env, free_endpoint
-from tests.support.clis import console
+from tests.support.clis import console, stop_all
 
 
 def coordinator(*args, timeout=60):
@@ -81,11 +81,4 @@ def test_only_the_coordinators_certificate_commands_the_team(tmp_path):
         out = coordinator("estop", "--all", *sec)
         assert out.returncode == 0 and "cf1: ok" in out.stdout and "world: ok" in out.stdout
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)

@@ -9,7 +9,7 @@ import sys
 import time
 
 from tests.support.bus import child_env, free_endpoint
-from tests.support.clis import console
+from tests.support.clis import console, stop_all
 
 
 def processes_of(port: str) -> list[str]:
@@ -121,11 +121,4 @@ def test_a_run_by_hand_survives_its_router_killed_and_restarted(tmp_path):
             assert p.wait(timeout=20) == 0
             assert "no router for" in (tmp_path / f"{a}.log").read_text()  # said so, by hand
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)

@@ -13,6 +13,7 @@ from pathlib import Path
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, SchemaError, decode
 from bus_schemas.session import BusConfig, open_session, router_config
+from tests.support.clis import stop_all
 
 
 def free_endpoint() -> str:
@@ -96,12 +97,5 @@ class Bus:
         return json.loads(self.record.read_text())
 
     def close(self):
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(self.procs.values(), timeout=5)
         self.router.close()
