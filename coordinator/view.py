@@ -13,7 +13,8 @@ sequence) and a ``wall`` timeline (receive time):
     events                TextLog: lost and back, state and flight-phase changes, world restarts
 
 Colours: the prior kind of the drone's latest plan (informed green, uniform blue, gaussian
-orange, other grey); a lost agent (its liveliness token gone) is dark grey and labelled LOST, a
+orange, other grey); a lost agent (its liveliness token gone while the episode runs) is dark
+grey and labelled LOST (one that leaves after the episode ended is labelled done), a
 collided drone red; paused, landing, stopped and waiting agents, a drone the motion capture lost
 (untracked) and the Crazyflie's flight phase (from ``ibr/deploy/status``; a stopped Crazyflie is
 red) are named in the label, and a stopped agent is drawn faded.
@@ -123,6 +124,7 @@ class _Drone:
     reached: bool = False
     tracked: bool = True  # mocap: the world has a fresh pose of it
     plan_line: np.ndarray | None = None
+    finished: bool = False  # its agent left after the episode ended: done, not lost
 
 
 def prior_kind_of(prior_id: str) -> str:
@@ -132,7 +134,7 @@ def prior_kind_of(prior_id: str) -> str:
 
 def drone_colour(d: _Drone) -> tuple[int, ...]:
     """The drone's colour: its prior kind, overridden by lost, collided or an alert phase."""
-    if d.alive is False:
+    if d.alive is False and not d.finished:
         return LOST_COLOUR
     if d.collided or d.phase in ALERT_PHASES:
         return COLLIDED_COLOUR
@@ -143,7 +145,9 @@ def drone_colour(d: _Drone) -> tuple[int, ...]:
 def drone_label(d: _Drone) -> str:
     """``cf1``, ``cf2 LOST``, ``cf1 paused``, ``cf3 landing [cf: landing]``, ``cf4 untracked``."""
     parts = [d.id]
-    if d.alive is False:
+    if d.finished:
+        parts.append("done")
+    elif d.alive is False:
         parts.append("LOST")
     elif d.state and d.state != "planning":
         parts.append(d.state)
@@ -406,9 +410,13 @@ class _View:
             if was is not d.alive:
                 self.set_time(t_ns)
                 if d.alive:
+                    d.finished = False
                     self.stats.lost.discard(agent)
                     if was is False:
                         self.event(f"{agent} is back")
+                elif self.ended:
+                    d.finished = True
+                    self.event(f"{agent} left after the episode ended")
                 else:
                     self.stats.lost.add(agent)
                     self.event(f"{agent} lost: its liveliness token is gone", "WARN")

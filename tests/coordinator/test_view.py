@@ -85,6 +85,34 @@ def test_a_live_run_is_logged_per_drone_and_a_lost_agent_marked(bus, tmp_path):
     assert "cf2 LOST" in data.stdout and "cf2 lost: its liveliness token is gone" in data.stdout
 
 
+def test_agents_that_leave_after_the_episode_are_done_not_lost(bus, tmp_path):
+    bus.world("swap-gap", "--steps", "6")
+    bus.agent("cf1", "swap-gap", "--exit-when-done")
+    bus.agent("cf2", "swap-gap", "--exit-when-done")
+    rrd = tmp_path / "end.rrd"
+    stop = threading.Event()
+
+    def until_the_agents_exit():
+        for a in ("cf1", "cf2"):
+            bus.procs[a].wait(timeout=60)
+        time.sleep(2.0)  # the link lease is 1 s: their tokens go
+        stop.set()
+
+    t = threading.Thread(target=until_the_agents_exit, daemon=True)
+    with bus.client() as session:
+        t.start()
+        stats = run_view(session, save=rrd, spawn=False, stop=stop, duration_s=70)
+    t.join(timeout=5)
+    assert stats.drones == {"cf1", "cf2"} and stats.lost == set(), (stats, bus.logs())
+    data = rerun_cli("rrd", "print", "-vvv", str(rrd))
+    assert data.returncode == 0, data.stderr
+    assert "the episode ended" in data.stdout
+    for a in ("cf1", "cf2"):
+        assert f"{a} left after the episode ended" in data.stdout
+        assert f"{a} done" in data.stdout
+    assert "LOST" not in data.stdout
+
+
 def test_the_view_needs_a_sink_and_ends_after_its_duration(bus, tmp_path):
     with bus.client() as session:
         with pytest.raises(ViewError, match="nothing to show"):
@@ -149,6 +177,8 @@ def test_colours_and_labels_mark_prior_lost_stopped_and_flight_phase():
     assert drone_colour(d) == COLLIDED_COLOUR
     d.alive = False
     assert drone_colour(d) == LOST_COLOUR and drone_label(d).startswith("cf1 LOST")
+    d.finished = True  # it left after the episode ended
+    assert drone_colour(d) != LOST_COLOUR and drone_label(d).startswith("cf1 done")
     assert viewer_env({"FORCE_RERUN_ANALYTICS": "1"})["CI"] == "1"
     assert "FORCE_RERUN_ANALYTICS" not in viewer_env({"FORCE_RERUN_ANALYTICS": "1"})
 
