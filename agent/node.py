@@ -5,8 +5,8 @@
 
 The agent fetches the world map by query and builds itself from it: its start, goal, beta,
 prior and D, the world's obstacles, the dynamics and the run's seed all come from the map
-(the command-line values override the map's for this agent). It never reads a scenario file:
-``--scenario`` only checks that the world on the bus flies the scenario of that name. It
+(the command-line values override the map's for this agent). Of a scenario file it reads only
+the name: ``--scenario`` checks that the world on the bus flies the scenario of that name. It
 subscribes to the world state and to its peers' plans, holds a liveliness token, and iterates
 best response against the latest peer plans (Algorithm 1 across processes). It publishes its
 plan after each update and its status periodically.
@@ -30,6 +30,7 @@ import sys
 import tempfile
 import threading
 import time
+import tomllib
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -224,6 +225,20 @@ class AgentSettings:
     kl_budget_bits: float | None = None
 
 
+def scenario_name(arg: str) -> str:
+    """The scenario name ``--scenario`` stands for: a shipped name, or a file's ``name`` field
+    (its stem when the file does not say, or cannot be read: the world's check then tells)."""
+    path = Path(arg)
+    if path.suffix != ".toml":
+        return arg
+    try:
+        with open(path, "rb") as f:
+            name = tomllib.load(f).get("name")
+    except (OSError, tomllib.TOMLDecodeError):
+        return path.stem
+    return name if isinstance(name, str) else path.stem
+
+
 def settings_from_map(cfg: NodeConfig, world: WorldMap) -> AgentSettings:
     """This agent's settings: its entry in ``world`` with ``cfg``'s overrides; loads the prior.
 
@@ -231,7 +246,7 @@ def settings_from_map(cfg: NodeConfig, world: WorldMap) -> AgentSettings:
         AgentStartError: the agent is not in the map, the world flies another scenario, or the
             prior cannot be loaded.
     """
-    if cfg.scenario is not None and Path(cfg.scenario).stem != world.scenario:
+    if cfg.scenario is not None and scenario_name(cfg.scenario) != world.scenario:
         raise AgentStartError(
             f"--scenario {cfg.scenario}: the world on the bus flies {world.scenario!r}"
         )

@@ -283,6 +283,7 @@ class _Watch:
             "ess": np.zeros((steps, len(ids))).tolist(),
             "reached_step": reached,
             "lost_at_step": {},
+            "presence": [],
             "bad_messages": {},
         }
 
@@ -407,6 +408,7 @@ def run_distributed(
     summary["part_lost"] = part_lost
     summary["secured"] = run.keys_dir is not None
     summary["lost_agents"] = record["lost_at_step"]
+    summary["presence"] = record.get("presence", [])
     summary["world_bad_messages"] = record["bad_messages"]
     summary["agent_errors"] = agent_errors
     if recorder is not None:

@@ -212,6 +212,8 @@ def run_record_summary(path: Path, scenario_arg: str | None) -> tuple[Any, dict]
         goals=record.get("goals"),
     )
     summary["end_reason"] = record.get("reason", "")
+    summary["lost_agents"] = record.get("lost_at_step", {})
+    summary["presence"] = record.get("presence", [])
     for a in summary["agents"]:
         a["changes"] = record.get("changes", {}).get(a["id"], [])
         now = record.get("in_force", {}).get(a["id"])

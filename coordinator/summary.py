@@ -127,6 +127,11 @@ def format_summary(summary: dict[str, Any]) -> str:
     ]
     if summary.get("end_reason"):
         lines.append(f"ended: {summary['end_reason']}")
+    by_agent: dict[str, list[str]] = {}
+    for e in summary.get("presence") or []:
+        by_agent.setdefault(e["agent"], []).append(f"{e['event']} at tick {e['tick']}")
+    for agent, events in by_agent.items():
+        lines.append(f"{agent}: {', '.join(events)}")
     for a in summary["agents"]:
         for c in a.get("changes") or []:
             lines.append(f"{a['id']}: at tick {c['tick']}, {c['what']} {c['from']} -> {c['to']}")

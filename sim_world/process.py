@@ -192,7 +192,8 @@ class WorldRun:
         self.tracked = np.ones(n, dtype=bool)
         self.collided = np.zeros(n, dtype=bool)
         self.reached = np.full(n, -1)
-        self.lost_at: dict[str, int] = {}
+        self.lost_at: dict[str, int] = {}  # the first loss of each agent
+        self.presence: list[dict] = []  # every loss and return: agent, tick, "lost" / "back"
         self.tick = 0
         self.epoch = secrets.randbits(63)  # a new one announces a restart to every receiver
         self.seq = 0
@@ -501,6 +502,7 @@ class WorldRun:
                 self._wait_for_first_plans(t_wait)
                 traj, acts, ess_log = [self.x.copy()], [], []
                 seen_alive = self.alive.snapshot()
+                gone: set[str] = set()
                 t0 = time.monotonic()
                 while not self.stop.is_set() and not self.estop.is_set():
                     self.pub.put(self._state())
@@ -512,9 +514,15 @@ class WorldRun:
                         break
                     live = self.alive.snapshot()
                     for a in self.ids:
-                        if a in seen_alive and a not in live and a not in self.lost_at:
-                            self.lost_at[a] = self.tick
+                        if a in seen_alive and a not in live and a not in gone:
+                            gone.add(a)
+                            self.lost_at.setdefault(a, self.tick)
+                            self.presence.append({"agent": a, "tick": self.tick, "event": "lost"})
                             log.warning("agent %s lost at tick %d: its drone holds", a, self.tick)
+                        elif a in gone and a in live:
+                            gone.discard(a)
+                            self.presence.append({"agent": a, "tick": self.tick, "event": "back"})
+                            log.warning("agent %s is back at tick %d", a, self.tick)
                     seen_alive |= live
                     # A lost agent's plan is not executed, however fresh: its drone holds.
                     snapshot = {a: p for a, p in snapshot.items() if a in live}
@@ -557,6 +565,7 @@ class WorldRun:
             "goals": self.goals.tolist(),
             "reached_step": self.reached.tolist(),
             "lost_at_step": self.lost_at,
+            "presence": self.presence,
             "rejected_poses": {a: g.rejected for a, g in self.gates.items() if g.rejected},
             "bad_messages": self.bad.snapshot(),
             "wall_time_s": time.monotonic() - t0,

@@ -110,3 +110,17 @@ def test_a_plan_with_another_agents_id_on_my_key_is_refused(bus):
     snap = bus.wait_status(lambda s: s["cf2"].bad_messages.get("wrong-sender", 0) >= 5)
     assert snap["cf2"].plan_seq > 2
     assert msgspec.msgpack.decode(encode(spoof))["agent_id"] == "cf2"
+
+
+def test_scenario_names_a_file_by_the_name_it_declares(tmp_path):
+    from agent.node import scenario_name
+
+    assert scenario_name("swap-gap") == "swap-gap"
+    f = tmp_path / "bench5.toml"
+    f.write_text('name = "bench"\n[world]\n')
+    assert scenario_name(str(f)) == "bench", "the declared name, not the file's stem"
+    (tmp_path / "anon.toml").write_text("[world]\n")
+    assert scenario_name(str(tmp_path / "anon.toml")) == "anon"
+    (tmp_path / "broken.toml").write_text("name = \n")
+    assert scenario_name(str(tmp_path / "broken.toml")) == "broken"
+    assert scenario_name(str(tmp_path / "missing.toml")) == "missing"
