@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -168,7 +169,10 @@ def crossing_file(path: Path, n: int) -> Path:
     from scenario.files import _SCENARIO_DIR
 
     text = resources.files(_SCENARIO_DIR).joinpath(f"crossing-{n}.toml").read_text()
-    text = text.replace("steps = ", "stop_at_goal = false\nsteps = 100000\n# ", 1)
+    forever = "stop_at_goal = false\nsteps = 100000"
+    text, n_sub = re.subn(r"(?m)^steps = .*$", forever, text, count=1)
+    if n_sub != 1:
+        raise SystemExit(f"crossing-{n}.toml: no steps line to lengthen")
     path.write_text(text)
     return path
 
@@ -215,7 +219,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                 subprocess.Popen(
                     [sys.executable, "-m", "sim_world.process", "--scenario", str(scen), *bus],
                     env=_env(),
-                    stderr=subprocess.DEVNULL,
+                    stderr=open(tmp / f"world{n}.log", "w"),
                 )
             )
             for i in range(n):
@@ -234,7 +238,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                             *bus,
                         ],
                         env=_env(),
-                        stderr=subprocess.DEVNULL,
+                        stderr=open(tmp / f"cf{i + 1}-{n}.log", "w"),
                     )
                 )
             t_end = time.monotonic() + 120 + 5 * n
@@ -261,6 +265,10 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                     p.wait(timeout=10)
                 except subprocess.TimeoutExpired:
                     p.kill()
+    if len(snap) < n:
+        logs = [tmp / f"world{n}.log", *sorted(tmp.glob(f"cf*-{n}.log"))[:2]]
+        said = "\n".join(f"--- {p.name}\n{p.read_text()[-800:]}" for p in logs)
+        raise SystemExit(f"{n} agents: only {len(snap)} reported a status\n{said}")
     rates = [(snap[a].plan_seq - start.get(a, 0)) / elapsed for a in snap]
     updates = [s.plan_rate_hz for s in snap.values()]
     p50 = [s.peer_latency_p50_ms for s in snap.values() if s.peer_latency_p50_ms is not None]
