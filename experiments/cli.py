@@ -1,15 +1,20 @@
 """The paper's experiments (§V, §VI), each one command away.
 
-    python -m experiments run A1            # one experiment, full size
-    python -m experiments run all           # every experiment (about ten minutes on 2 cores)
-    python -m experiments run all --quick   # reduced sizes, under three minutes; checks the claims
+    python -m experiments run A1                 # one experiment, full size
+    python -m experiments run all                # every experiment
+    python -m experiments run all --quick        # reduced sizes, under three minutes
+    python -m experiments run A1 --publish       # also update the committed results
+    python -m experiments run swap-gap --distributed   # also one process per drone, free clock
     python -m experiments list
 
 Each experiment writes ``<out>/<name>.csv`` and ``<out>/<name>.png`` (default ``<out>`` is
-``experiments/out``), prints its table, and checks the direction of the paper's claims. A full run
-also rewrites its section of docs/results.md, with our numbers beside the paper's. The exit code
-is 1 when one of the paper's claims does not hold in direction (the experiments beyond the
-paper, ``A1-budget``, ``B1-budget``, ``A3-auto``, report their own claims either way).
+``experiments-out`` in the current directory), prints its table, and judges each of the paper's
+claims on the 95% intervals (`experiments.stats`): holds, not separated, or contradicted.
+``--publish`` (full size only, from a source checkout) writes to the committed
+``experiments/out`` instead and rewrites the experiment's section of docs/results.md. The exit
+code is 1 when one of the paper's claims is contradicted (intervals separated the other way);
+"not separated" is reported, not failed. The experiments beyond the paper (``A1-budget``,
+``B1-budget``, ``A3-auto``) and the ablations report their own claims either way.
 """
 
 from __future__ import annotations
@@ -19,10 +24,17 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from experiments.ablations import mean_update, warm_start
 from experiments.beyond import a1_budget, a3_auto, b1_budget
 from experiments.common import Result, RunConfig
 from experiments.hardware import passage, swap_gap
-from experiments.report import format_result, update_results_md, write_csv
+from experiments.report import (
+    PUBLISHED_OUT,
+    RESULTS_MD,
+    format_result,
+    update_results_md,
+    write_csv,
+)
 from experiments.score import EXPERT_SAMPLES
 from experiments.single import a1, a2, a3, snapshots
 from experiments.team import b1, b2, b3
@@ -40,6 +52,8 @@ EXPERIMENTS: dict[str, Callable[[RunConfig], Result]] = {
     "A1-budget": a1_budget,
     "B1-budget": b1_budget,
     "A3-auto": a3_auto,
+    "warm-start": warm_start,
+    "mean-update": mean_update,
 }
 
 
@@ -70,12 +84,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument(
         "names", nargs="+", metavar="NAME", help=f"any of {', '.join(EXPERIMENTS)}, or all"
     )
-    r.add_argument(
-        "--quick", action="store_true", help="reduced sizes (CI); does not touch docs/results.md"
-    )
+    r.add_argument("--quick", action="store_true", help="reduced sizes (CI)")
     r.add_argument("--seeds", type=int, help="seeded episodes per point (default 10, quick 3)")
     r.add_argument(
-        "--out", type=Path, default=Path("experiments/out"), help="where CSV and PNG files go"
+        "--out",
+        type=Path,
+        help="where CSV and PNG files go (default ./experiments-out; with --publish the "
+        "committed experiments/out)",
+    )
+    r.add_argument(
+        "--distributed",
+        action="store_true",
+        help="also fly the hardware tasks (swap-gap, passage) one process per drone on the "
+        "embedded bus, free clock, beside the in-process numbers",
+    )
+    r.add_argument(
+        "--publish",
+        action="store_true",
+        help="write the committed outputs and rewrite docs/results.md (full size only)",
     )
     sub.add_parser("list", help="list the experiments")
     args = ap.parse_args(argv)
@@ -90,19 +116,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = args.seeds if args.seeds is not None else (3 if args.quick else 10)
     if seeds < 2:
         ap.error("--seeds must be >= 2")
-    cfg = RunConfig(quick=args.quick, seeds=seeds, out=args.out)
+    if args.publish:
+        if args.quick:
+            ap.error("--publish writes the committed full-size results; it cannot be --quick")
+        if args.out is not None:
+            ap.error("--publish writes to the committed experiments/out; drop --out")
+        if not RESULTS_MD.exists():
+            ap.error(
+                f"--publish needs a source checkout (no {RESULTS_MD.name} beside the package); "
+                "run from a clone of the repository"
+            )
+    out = PUBLISHED_OUT if args.publish else (args.out or Path("experiments-out"))
+    cfg = RunConfig(quick=args.quick, seeds=seeds, out=out, distributed=args.distributed)
     t0 = time.monotonic()
-    results = run(names, cfg, update_docs=not args.quick)
-    failed = [(r.name, c) for r in results for c in r.claims if not c.holds]
+    results = run(names, cfg, update_docs=args.publish)
     n_claims = sum(len(r.claims) for r in results)
+    held = sum(c.holds for r in results for c in r.claims)
     print(
         f"{len(results)} experiments in {time.monotonic() - t0:.0f} s (expert: uniform prior, "
-        f"D = {EXPERT_SAMPLES}); {n_claims - len(failed)} of {n_claims} claims hold"
+        f"D = {EXPERT_SAMPLES}); {held} of {n_claims} claims hold; outputs in {out}"
     )
-    for name, c in failed:
-        print(f"  does not hold ({'the paper' if c.kind == 'paper' else 'ours'}): {name}: {c.text}")
-    # A claim of ours that does not hold is a finding; one of the paper's is a failed check.
-    return 1 if any(c.kind == "paper" for _, c in failed) else 0
+    for r in results:
+        for c in r.claims:
+            if not c.holds:
+                who = "the paper" if c.kind == "paper" else "ours"
+                print(f"  {c.verdict} ({who}): {r.name}: {c.text}")
+    # A claim of ours that fails is a finding; one of the paper's contradicted is a failed check.
+    bad = [
+        c for r in results for c in r.claims if c.kind == "paper" and c.verdict == "contradicted"
+    ]
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":

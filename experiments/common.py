@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from agent.priors.spec import parse_prior_spec
-from experiments.score import score_policy
+from experiments.score import Measures, measure
+from experiments.stats import Verdict
 from scenario.files import Scenario
 
 INFORMED = "informed:sigma=0.5"
@@ -18,23 +19,36 @@ UNIFORM = "uniform"
 
 @dataclass(frozen=True)
 class RunConfig:
-    """How big to run: ``quick`` shrinks every sweep; ``seeds`` seeded episodes per point."""
+    """How big to run: ``quick`` shrinks every sweep; ``seeds`` seeded episodes per point;
+    ``distributed`` flies the hardware tasks distributed too (`experiments.hardware`)."""
 
     quick: bool = False
     seeds: int = 10
-    out: Path = Path("experiments/out")
+    out: Path = Path("experiments-out")
+    distributed: bool = False  # also fly the hardware tasks one process per drone
 
 
 @dataclass
 class Claim:
     """One of the paper's claims (or, ``kind = "ours"``, one of ours beyond it): what the paper
-    says, what we measured, whether it holds."""
+    says, what we measured, and the verdict of the interval rule (`experiments.stats`).
+
+    ``verdict`` may be given as a bool for a check that is not a comparison of estimates
+    (True: holds, False: contradicted)."""
 
     text: str
     paper: str
     ours: str
-    holds: bool
+    verdict: Verdict | bool
     kind: str = "paper"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.verdict, bool):
+            self.verdict = "holds" if self.verdict else "contradicted"
+
+    @property
+    def holds(self) -> bool:
+        return self.verdict == "holds"
 
 
 @dataclass
@@ -55,12 +69,22 @@ def with_priors(s: Scenario, priors: dict[int, str]) -> Scenario:
     return dataclasses.replace(s, agents=tuple(agents))
 
 
-def uniform_vs_informed(base: Scenario, seeds: list[int], baselines, **row: Any) -> dict[str, Any]:
-    """``row`` plus the scores (and 95% intervals) of ``base`` flown with each prior."""
+def uniform_vs_informed(
+    res: Result, base: Scenario, seeds: list[int], baselines, **keys: Any
+) -> dict[str, Measures]:
+    """Fly ``base`` with each prior, add a row per prior (``keys``, ``prior``, every metric) to
+    ``res``, and return the measures by prior label."""
+    out = {}
     for label, spec in (("uniform", UNIFORM), ("informed", INFORMED)):
-        r = score_policy(base.with_overrides(prior=spec), seeds, baselines=baselines)
-        row[label], row[f"{label}_ci"] = r.score, [r.ci_low, r.ci_high]
-    return row
+        out[label] = measure(base.with_overrides(prior=spec), seeds, baselines=baselines)
+        res.rows.append(out[label].row(**keys, prior=label))
+    return out
+
+
+def versus(m: dict[str, Measures], metric: str = "score", fmt: str = ".2f") -> str:
+    """``informed X [..] vs uniform Y [..]`` for a claim's "ours" column."""
+    i, u = getattr(m["informed"], metric), getattr(m["uniform"], metric)
+    return f"informed {i:{fmt}} vs uniform {u:{fmt}}"
 
 
 def seeds_of(cfg: RunConfig) -> list[int]:

@@ -1,8 +1,15 @@
-"""The paper's hardware tasks (§VI), flown in simulation: the window swap and the passage."""
+"""The paper's hardware tasks (§VI), flown in simulation: the window swap and the passage.
+
+Each is flown in-process (the planner's own episode loop, sequential best responses) and, with
+``--distributed``, as the product flies it: one agent process per drone on the embedded Zenoh
+bus, the world on the free clock (`coordinator.launch.run_distributed`), over the same seeds.
+"""
 
 from __future__ import annotations
 
+import socket
 import sys
+import threading
 
 import numpy as np
 from tqdm import tqdm
@@ -10,8 +17,67 @@ from tqdm import tqdm
 from experiments.common import Claim, Result, RunConfig, seeds_of
 from experiments.plots import plot_run
 from experiments.score import fly
-from scenario.files import load_scenario
+from experiments.stats import Estimate, above, bootstrap, compare
+from scenario.files import Scenario, load_scenario
 from scenario.groundtruth import World, evaluate_trajectory
+
+# The window of swap-gap: the wall at x = 4 and the opening's y and z spans [m].
+WINDOW_X, WINDOW_Y, WINDOW_Z = 4.0, (2.55, 3.45), (1.05, 1.95)
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def fly_distributed(name: str, s: Scenario, seed: int, samples: int | None = None) -> np.ndarray:
+    """Positions (T'+1, N, 3) of ``name`` flown distributed on the free clock with ``seed``.
+
+    Raises:
+        RuntimeError: the run lost a part (an agent or the world); the message says which.
+    """
+    from coordinator.launch import DistributedRun, record_to_result, run_distributed
+
+    run = DistributedRun(
+        scenario_arg=name, scenario=s, endpoint=_free_endpoint(), seed=seed, samples=samples
+    )
+    record, summary = run_distributed(run, threading.Event())
+    if summary["part_lost"] or summary["lost_agents"]:
+        raise RuntimeError(
+            f"{name} seed {seed}: distributed run lost {summary['part_lost'] or 'agents'}: "
+            f"{summary['end_reason']}"
+        )
+    return record_to_result(record, len(s.ids), s.episode.horizon_steps).positions
+
+
+def modes(cfg: RunConfig) -> tuple[str, ...]:
+    return ("in-process", "distributed") if cfg.distributed else ("in-process",)
+
+
+def _positions(name: str, s: Scenario, seed: int, mode: str, samples: int | None) -> np.ndarray:
+    if mode == "distributed":
+        return fly_distributed(name, s, seed, samples)
+    return fly(s, seed)
+
+
+def through_window(p: np.ndarray) -> bool:
+    """Whether a (T+1, 3) track crosses the wall plane inside the window. A track that never
+    crosses the plane has not gone through anything."""
+    side = p[:, 0] >= WINDOW_X
+    cross = np.flatnonzero(side[1:] != side[:-1])
+    if cross.size == 0:
+        return False
+    k = int(cross[0])
+    a, b = p[k], p[k + 1]
+    at = a + (b - a) * (WINDOW_X - a[0]) / (b[0] - a[0])  # where the step meets the plane
+    return bool(WINDOW_Y[0] <= at[1] <= WINDOW_Y[1] and WINDOW_Z[0] <= at[2] <= WINDOW_Z[1])
+
+
+def _arrival_s(s: Scenario, pos: np.ndarray) -> list[float | None]:
+    d = np.linalg.norm(pos - s.goals()[None], axis=-1) <= s.episode.goal_tolerance_m
+    return [float(np.argmax(d[:, i])) * s.limits.dt_s if d[:, i].any() else None
+            for i in range(pos.shape[1])]  # fmt: skip
 
 
 def swap_gap(cfg: RunConfig) -> Result:
@@ -19,73 +85,58 @@ def swap_gap(cfg: RunConfig) -> Result:
     res = Result(
         "swap-gap",
         "Swap through a one-drone window: informed cf1 against uniform cf2 (D = 200)",
-        [
-            "seed",
-            "cf1_informed_through_window",
-            "cf2_uniform_through_window",
-            "cf1_time_s",
-            "cf2_time_s",
-            "collisions",
-        ],
-    )
+        ["mode", "seed", "cf1_informed_through_window", "cf2_uniform_through_window",
+         "cf1_time_s", "cf2_time_s", "collisions"],
+    )  # fmt: skip
     s = load_scenario("swap-gap")
     world = World(s.obstacles, s.drone_radius_m)
     seeds = seeds_of(cfg)
-    for sd in tqdm(seeds, desc="swap-gap", file=sys.stderr):
-        pos = fly(s, sd)
-        if sd == seeds[0]:
-            plot_run(s, pos, res, cfg, "cf1 informed, cf2 uniform")
-        through = []
-        for i in range(2):  # crossed x = 4 inside the window's y span?
-            p = pos[:, i]
-            k = int(np.argmax(np.diff(np.sign(p[:, 0] - 4.0)) != 0))
-            through.append(bool(2.55 <= p[k, 1] <= 3.45 and 1.05 <= p[k, 2] <= 1.95))
-        d = np.linalg.norm(pos - s.goals()[None], axis=-1) <= s.episode.goal_tolerance_m
-        times = [
-            float(np.argmax(d[:, i])) * s.limits.dt_s if d[:, i].any() else None for i in range(2)
+    for mode in modes(cfg):
+        for sd in tqdm(seeds, desc=f"swap-gap {mode}", file=sys.stderr):
+            pos = _positions("swap-gap", s, sd, mode, None)
+            if sd == seeds[0] and mode == "in-process":
+                plot_run(s, pos, res, cfg, "cf1 informed, cf2 uniform")
+            times = _arrival_s(s, pos)
+            res.rows.append(
+                {
+                    "mode": mode,
+                    "seed": sd,
+                    "cf1_informed_through_window": through_window(pos[:, 0]),
+                    "cf2_uniform_through_window": through_window(pos[:, 1]),
+                    "cf1_time_s": times[0],
+                    "cf2_time_s": times[1],
+                    "collisions": int(
+                        evaluate_trajectory(world, pos, s.goals()).collision_steps.sum()
+                    ),
+                }
+            )
+        rows = [r for r in res.rows if r["mode"] == mode]
+        through = bootstrap(float(r["cf1_informed_through_window"]) for r in rows)
+        first = bootstrap(
+            float(r["cf1_time_s"] is not None
+                  and (r["cf2_time_s"] is None or r["cf1_time_s"] < r["cf2_time_s"]))
+            for r in rows
+        )  # fmt: skip
+        res.claims += [
+            Claim(
+                f"{mode}: the informed drone takes the gap (in more than half the runs)",
+                "it takes the shortest path through the gap",
+                f"share through the window {through:.2f}",
+                above(through, 0.5),
+            ),
+            Claim(
+                f"{mode}: the uniform drone yields or detours and arrives later (more than half)",
+                "it takes a longer route",
+                f"share of runs informed first {first:.2f}",
+                above(first, 0.5),
+            ),
+            Claim(
+                f"{mode}: no collisions",
+                "-",
+                f"{sum(r['collisions'] for r in rows)} collision steps",
+                all(r["collisions"] == 0 for r in rows),
+            ),
         ]
-        m = evaluate_trajectory(world, pos, s.goals())
-        res.rows.append(
-            {
-                "seed": sd,
-                "cf1_informed_through_window": through[0],
-                "cf2_uniform_through_window": through[1],
-                "cf1_time_s": times[0],
-                "cf2_time_s": times[1],
-                "collisions": int(m.collision_steps.sum()),
-            }
-        )
-    faster = sum(
-        1
-        for r in res.rows
-        if r["cf1_time_s"] is not None
-        and (r["cf2_time_s"] is None or r["cf1_time_s"] < r["cf2_time_s"])
-    )
-    through = sum(r["cf1_informed_through_window"] for r in res.rows)
-    res.claims.append(
-        Claim(
-            "The informed drone takes the gap",
-            "it takes the shortest path through the gap",
-            f"through the window in {through}/{len(seeds)} runs",
-            through > len(seeds) / 2,
-        )
-    )
-    res.claims.append(
-        Claim(
-            "The uniform drone yields or detours and arrives later",
-            "it takes a longer route",
-            f"informed first in {faster}/{len(seeds)} runs",
-            faster > len(seeds) / 2,
-        )
-    )
-    res.claims.append(
-        Claim(
-            "No collisions",
-            "-",
-            f"{sum(r['collisions'] for r in res.rows)} collision steps",
-            all(r["collisions"] == 0 for r in res.rows),
-        )
-    )
     return res
 
 
@@ -93,38 +144,48 @@ def passage(cfg: RunConfig) -> Result:
     """Two groups through a narrow passage at a low budget (paper §VI)."""
     res = Result(
         "passage",
-        "Two groups through a narrow passage at a low budget (D = 30)",
-        ["seed", "uniform_group_at_goal", "informed_group_at_goal", "collisions"],
+        "Two groups through a narrow passage: the share of each group at its goal",
+        ["mode", "D", "seed", "uniform_group_at_goal", "informed_group_at_goal", "collisions"],
     )
-    s = load_scenario("passage").with_overrides(num_samples=30)
-    world = World(s.obstacles, s.drone_radius_m)
+    base = load_scenario("passage")
+    world = World(base.obstacles, base.drone_radius_m)
     groups = {
-        g: [i for i, a in enumerate(s.agents) if a.group == g] for g in ("group-1", "group-2")
+        g: [i for i, a in enumerate(base.agents) if a.group == g] for g in ("group-1", "group-2")
     }
-    for sd in tqdm(seeds_of(cfg), desc="passage", file=sys.stderr):
-        pos = fly(s, sd)
-        if sd == 0:
-            plot_run(s, pos, res, cfg, "cf1-cf3 uniform, cf4-cf5 informed")
-        at = (
-            np.linalg.norm(pos - s.goals()[None], axis=-1).min(axis=0) <= s.episode.goal_tolerance_m
-        )
-        m = evaluate_trajectory(world, pos, s.goals())
-        res.rows.append(
-            {
-                "seed": sd,
-                "uniform_group_at_goal": float(at[groups["group-1"]].mean()),
-                "informed_group_at_goal": float(at[groups["group-2"]].mean()),
-                "collisions": int(m.collision_steps.sum()),
-            }
-        )
-    u = np.mean([r["uniform_group_at_goal"] for r in res.rows])
-    i = np.mean([r["informed_group_at_goal"] for r in res.rows])
-    res.claims.append(
-        Claim(
-            "At a low budget the informed group gets through, the uniform group does not",
-            "uniform fails, informed succeeds",
-            f"share at the goal: informed {i:.2f}, uniform {u:.2f}",
-            i > u,
-        )
-    )
+    # The uniform group's failure is a low-budget effect: D = 30 is the paper's point; at
+    # D = 100 (full runs) an all-uniform team gets through, which the table shows.
+    Ds = (30,) if cfg.quick else (30, 100)
+    for mode in modes(cfg):
+        for D in Ds if mode == "in-process" else Ds[:1]:
+            s = base.with_overrides(num_samples=D)
+            for sd in tqdm(seeds_of(cfg), desc=f"passage {mode} D={D}", file=sys.stderr):
+                pos = _positions("passage", s, sd, mode, D)
+                if sd == 0 and D == Ds[0] and mode == "in-process":
+                    plot_run(s, pos, res, cfg, "cf1-cf3 uniform, cf4-cf5 informed")
+                dist = np.linalg.norm(pos - s.goals()[None], axis=-1).min(axis=0)
+                at = dist <= s.episode.goal_tolerance_m
+                m = evaluate_trajectory(world, pos, s.goals())
+                res.rows.append(
+                    {
+                        "mode": mode,
+                        "D": D,
+                        "seed": sd,
+                        "uniform_group_at_goal": float(at[groups["group-1"]].mean()),
+                        "informed_group_at_goal": float(at[groups["group-2"]].mean()),
+                        "collisions": int(m.collision_steps.sum()),
+                    }
+                )
+            rows = [r for r in res.rows if r["mode"] == mode and r["D"] == D]
+            u: Estimate = bootstrap(r["uniform_group_at_goal"] for r in rows)
+            i: Estimate = bootstrap(r["informed_group_at_goal"] for r in rows)
+            res.claims.append(
+                Claim(
+                    f"{mode}, D = {D}: the informed group gets through more often than the "
+                    "uniform group",
+                    "at a low budget: uniform fails, informed succeeds",
+                    f"share at the goal: informed {i:.2f}, uniform {u:.2f}",
+                    compare(i, u),
+                    kind="paper" if D == 30 else "ours",
+                )
+            )
     return res

@@ -61,3 +61,55 @@ def plot_bars(res: Result, x: str, ys: Sequence[str], cfg: RunConfig) -> None:
     cfg.out.mkdir(parents=True, exist_ok=True)
     fig.savefig(cfg.out / f"{res.name}.png", dpi=100)
     plt.close(fig)
+
+
+PANELS = (("score", "normalized score"), ("arrival", "arrival score"), ("at_goal", "at goal"))
+
+
+def _series(res: Result, series: str) -> dict[object, list[dict]]:
+    out: dict[object, list[dict]] = {}
+    for r in res.rows:
+        out.setdefault(r[series], []).append(r)
+    return out
+
+
+def plot_metrics(
+    res: Result,
+    x: str,
+    cfg: RunConfig,
+    *,
+    xlabel: str,
+    series: str = "prior",
+    logx: bool = False,
+    bars: bool = False,
+) -> None:
+    """The score, the arrival score and the share at the goal against ``x``, one line (or bar)
+    per value of ``series``, with the 95% intervals as bands (or error bars)."""
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 3.8))
+    groups = _series(res, series)
+    xs_all = list(dict.fromkeys(r[x] for r in res.rows))
+    w = 0.8 / max(1, len(groups))
+    for ax, (metric, label) in zip(axes, PANELS, strict=True):
+        for j, (name, rows) in enumerate(groups.items()):
+            est = [r[metric] for r in rows]
+            v = np.array([e.value for e in est])
+            lo, hi = np.array([e.low for e in est]), np.array([e.high for e in est])
+            if bars:
+                pos = np.array([xs_all.index(r[x]) for r in rows]) + j * w
+                ax.bar(pos, v, w, yerr=[v - lo, hi - v], capsize=3, label=str(name))
+            else:
+                xv = [r[x] for r in rows]
+                ax.plot(xv, v, "-o", label=str(name))
+                ax.fill_between(xv, lo, hi, alpha=0.2)
+        if bars:
+            ax.set_xticks(np.arange(len(xs_all)) + w * (len(groups) - 1) / 2, xs_all)
+        elif logx:
+            ax.set_xscale("log")
+        ax.set(xlabel=xlabel, ylabel=label)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle(f"{res.name}: {res.title}", fontsize=9)
+    fig.tight_layout()
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(cfg.out / f"{res.name}.png", dpi=100)
+    plt.close(fig)

@@ -1,4 +1,8 @@
-"""The experiments' outputs: CSV files, the Markdown tables, and docs/results.md."""
+"""The experiments' outputs: CSV files, the Markdown tables, and docs/results.md.
+
+An estimate (`experiments.stats.Estimate`) is written to CSV as three columns, ``X``, ``X_low``
+and ``X_high``, and to Markdown as ``value [low, high]``.
+"""
 
 from __future__ import annotations
 
@@ -8,24 +12,53 @@ import re
 from pathlib import Path
 
 from experiments.common import Result, RunConfig
+from experiments.stats import Estimate
 
-RESULTS_MD = Path(__file__).resolve().parents[1] / "docs" / "results.md"
+SOURCE_TREE = Path(__file__).resolve().parents[1]
+RESULTS_MD = SOURCE_TREE / "docs" / "results.md"
+PUBLISHED_OUT = SOURCE_TREE / "experiments" / "out"
+
+# How each metric is printed: its header and its number format.
+HEADERS = {
+    "score": ("score", ".2f"),
+    "arrival": ("arrival score", ".2f"),
+    "at_goal": ("at goal", ".2f"),
+    "time_s": ("time to goal [s]", ".1f"),
+    "collisions": ("collision steps", ".1f"),
+    "clearance_m": ("min clearance [m]", ".2f"),
+    "utility": ("utility", ".0f"),
+    "end_distance_m": ("end distance [m]", ".2f"),
+    "residual_mps": ("residual RMS [m/s]", ".2f"),
+    "ess": ("ESS", ".1f"),
+}
+
+
+def _flat(row: dict) -> dict:
+    out = {}
+    for k, v in row.items():
+        if isinstance(v, Estimate):
+            out[k], out[f"{k}_low"], out[f"{k}_high"] = v.value, v.low, v.high
+        else:
+            out[k] = json.dumps(v) if isinstance(v, list) else v
+    return out
 
 
 def write_csv(res: Result, cfg: RunConfig) -> Path:
     cfg.out.mkdir(parents=True, exist_ok=True)
     path = cfg.out / f"{res.name}.csv"
-    keys = list(dict.fromkeys(k for r in res.rows for k in r))
+    rows = [_flat(r) for r in res.rows]
+    keys = list(dict.fromkeys(k for r in rows for k in r))
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
-        for r in res.rows:
-            w.writerow({k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()})
+        w.writerows(rows)
     return path
 
 
 def format_result(res: Result) -> str:
-    def cell(v):
+    def cell(c, v):
+        if isinstance(v, Estimate):
+            return format(v, HEADERS.get(c, (c, ".2f"))[1])
         if isinstance(v, float):
             return f"{v:.3f}"
         return "-" if v is None else str(v)
@@ -33,15 +66,15 @@ def format_result(res: Result) -> str:
     lines = [
         f"## {res.name}: {res.title}",
         "",
-        "| " + " | ".join(res.columns) + " |",
+        "| " + " | ".join(HEADERS.get(c, (c,))[0] for c in res.columns) + " |",
         "|" + "---|" * len(res.columns),
     ]
     for r in res.rows:
-        lines.append("| " + " | ".join(cell(r.get(c)) for c in res.columns) + " |")
-    lines += ["", "| claim | paper | ours | holds |", "|---|---|---|---|"]
+        lines.append("| " + " | ".join(cell(c, r.get(c)) for c in res.columns) + " |")
+    lines += ["", "| claim | paper | ours | verdict |", "|---|---|---|---|"]
     for c in res.claims:
-        holds = "yes" if c.holds else ("no" if c.kind == "ours" else "**no**")
-        lines.append(f"| {c.text} | {c.paper} | {c.ours} | {holds} |")
+        v = c.verdict if c.kind == "ours" or c.holds else f"**{c.verdict}**"
+        lines.append(f"| {c.text} | {c.paper} | {c.ours} | {v} |")
     return "\n".join(lines)
 
 
@@ -50,7 +83,8 @@ def update_results_md(res: Result, cfg: RunConfig) -> None:
     text = RESULTS_MD.read_text() if RESULTS_MD.exists() else "# Results\n"
     body = (
         f"<!-- {res.name} -->\n{format_result(res)}\n\n"
-        f"Seeds 0-{cfg.seeds - 1}; {res.seconds:.0f} s; `python -m experiments run {res.name}`; "
+        f"Seeds 0-{cfg.seeds - 1}; {res.seconds:.0f} s; "
+        f"`python -m experiments run {res.name} --publish`; "
         f"CSV and plot: `experiments/out/{res.name}.csv`, `.png`.\n<!-- /{res.name} -->"
     )
     pattern = re.compile(rf"<!-- {re.escape(res.name)} -->.*?<!-- /{re.escape(res.name)} -->", re.S)

@@ -24,9 +24,11 @@ from experiments.common import (
     RunConfig,
     seeds_of,
     uniform_vs_informed,
+    versus,
 )
-from experiments.plots import plot_bars, plot_lines
-from experiments.score import baseline_utilities, score_policy
+from experiments.plots import plot_metrics
+from experiments.score import METRICS, baseline_utilities, measure
+from experiments.stats import all_of, bootstrap, compare
 from scenario.files import load_scenario
 
 
@@ -35,145 +37,192 @@ def a1(cfg: RunConfig) -> Result:
     res = Result(
         "A1",
         "One agent in Env1: score against D (beta 0.03, sigma 0.5)",
-        ["D", "uniform", "informed"],
+        ["D", "prior", *METRICS],
     )
     seeds = seeds_of(cfg)
     base = load_scenario("env1").with_overrides(beta=0.03)
     bl = baseline_utilities(base, seeds)
     Ds = (5, 10, 20) if cfg.quick else (5, 10, 15, 20, 25, 30)
-    scores = {}
+    m = {}
     for D in tqdm(Ds, desc="A1", file=sys.stderr):
-        scores[D] = uniform_vs_informed(base.with_overrides(num_samples=D), seeds, bl, D=D)
-        res.rows.append(scores[D])
-    u10, i10 = scores[10]["uniform"], scores[10]["informed"]
+        m[D] = uniform_vs_informed(res, base.with_overrides(num_samples=D), seeds, bl, D=D)
     res.claims.append(
         Claim(
             "Informed-BR beats Uniform-BR at D = 10",
             "0.84 vs below 0.84",
-            f"{i10:.2f} vs {u10:.2f}",
-            i10 > u10,
+            versus(m[10]),
+            compare(m[10]["informed"].score, m[10]["uniform"].score),
         )
     )
-    first_u = next((D for D in Ds if scores[D]["uniform"] >= i10), None)
+    i10 = m[10]["informed"].score
     res.claims.append(
         Claim(
-            "Uniform-BR needs more samples than Informed-BR's 10 to score as well",
-            "more than 20",
-            f"{'>' + str(Ds[-1]) if first_u is None else first_u}",
-            first_u is None or first_u > 10,
+            "Uniform-BR at D = 20 still scores below Informed-BR at D = 10",
+            "Uniform-BR needs more than 20",
+            f"uniform at 20: {m[20]['uniform'].score:.2f} vs informed at 10: {i10:.2f}",
+            compare(i10, m[20]["uniform"].score),
         )
     )
-    plot_lines(res, "D", ["uniform", "informed"], cfg, xlabel="samples D")
+    plot_metrics(res, "D", cfg, xlabel="samples D")
     return res
 
 
 def a2(cfg: RunConfig) -> Result:
     """One agent in each of Env1-Env3 at D = 30 (panel A2)."""
-    res = Result("A2", "One agent across Env1-Env3 at D = 30", ["world", "uniform", "informed"])
+    res = Result("A2", "One agent across Env1-Env3 at D = 30", ["world", "prior", *METRICS])
     seeds = seeds_of(cfg)
-    held = []
+    parts = []
     for env in tqdm(("env1", "env2", "env3"), desc="A2", file=sys.stderr):
         base = load_scenario(env).with_overrides(beta=0.03, num_samples=30)
         bl = baseline_utilities(base, seeds)
-        res.rows.append(uniform_vs_informed(base, seeds, bl, world=env))
-        held.append(res.rows[-1]["informed"] >= res.rows[-1]["uniform"])
+        m = uniform_vs_informed(res, base, seeds, bl, world=env)
+        parts.append((env, m, compare(m["informed"].score, m["uniform"].score)))
     res.claims.append(
         Claim(
             "Informed-BR outperforms Uniform-BR in every world at D = 30",
             "yes, in all three",
-            ", ".join(f"{r['world']} {r['informed']:.2f} vs {r['uniform']:.2f}" for r in res.rows),
-            all(held),
+            "; ".join(f"{env} {versus(m)} ({v})" for env, m, v in parts),
+            all_of(v for *_, v in parts),
         )
     )
-    plot_bars(res, "world", ["uniform", "informed"], cfg)
+    plot_metrics(res, "world", cfg, xlabel="world", bars=True)
     return res
 
 
 def a3(cfg: RunConfig) -> Result:
-    """Informed-BR against the exploration noise spread sigma (panel A3)."""
+    """Informed-BR against the exploration noise spread sigma, in Env1 and Env3 (panel A3)."""
     res = Result(
         "A3",
-        "Informed-BR against the exploration noise's spread sigma (Env3, D = 10)",
-        ["sigma", "informed"],
+        "Informed-BR against the exploration noise's spread sigma (D = 10, beta 0.03)",
+        ["world", "sigma", *METRICS],
     )
     seeds = seeds_of(cfg)
-    base = load_scenario("env3").with_overrides(beta=0.03, num_samples=10)
-    bl = baseline_utilities(base, seeds)
     sigmas = (0.05, 0.5, 1.5) if cfg.quick else (0.05, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5)
-    for s in tqdm(sigmas, desc="A3", file=sys.stderr):
-        r = score_policy(base.with_overrides(prior=f"informed:sigma={s}"), seeds, baselines=bl)
-        res.rows.append({"sigma": s, "informed": r.score, "informed_ci": [r.ci_low, r.ci_high]})
-    by = {r["sigma"]: r["informed"] for r in res.rows}
-    best = max(by, key=by.get)
-    res.claims.append(
-        Claim(
-            "The noise spread matters: a middle sigma beats the extremes",
-            "sigma = 0.5 chosen",
-            f"best sigma {best:g} ({by[best]:.2f}); 0.05: {by[0.05]:.2f}, 0.5: {by[0.5]:.2f}, "
-            f"1.5: {by[1.5]:.2f}",
-            by[0.5] > by[0.05] and by[0.5] > by[1.5],
+    # The paper does not say in which world its A3 was measured; we report the sparse Env1 and
+    # the cluttered Env3, both chosen before the runs.
+    worlds = ("env1",) if cfg.quick else ("env1", "env3")
+    for env in worlds:
+        base = load_scenario(env).with_overrides(beta=0.03, num_samples=10)
+        bl = baseline_utilities(base, seeds)
+        by = {}
+        for sg in tqdm(sigmas, desc=f"A3 {env}", file=sys.stderr):
+            by[sg] = measure(base.with_overrides(prior=f"informed:sigma={sg}"), seeds, baselines=bl)
+            res.rows.append(by[sg].row(world=env, sigma=sg))
+        best = max(by, key=lambda k: by[k].score.value)
+        res.claims.append(
+            Claim(
+                f"{env}: the noise spread matters: sigma 0.5 beats both 0.05 and 1.5",
+                "sigma = 0.5 chosen",
+                f"0.05: {by[0.05].score:.2f}, 0.5: {by[0.5].score:.2f}, "
+                f"1.5: {by[1.5].score:.2f}; best {best:g}",
+                all_of(
+                    (compare(by[0.5].score, by[0.05].score), compare(by[0.5].score, by[1.5].score))
+                ),
+            )
         )
-    )
-    plot_lines(res, "sigma", ["informed"], cfg, xlabel="sigma [m/s]")
+    plot_metrics(res, "sigma", cfg, xlabel="sigma [m/s]", series="world")
     return res
 
 
+UPDATES = 5
+
+
+def _snapshot_runs(s, a, spec: str, seeds: list[int]) -> np.ndarray:
+    """(seeds, UPDATES + 1, 4): utility, end distance, residual RMS and ESS of the plan after
+    each update (row 0: the prior's own plan, a zero mean), and the positions of seed 0."""
+    prior = parse_prior_spec(spec).load()
+    problem = AgentProblem(
+        x0=a.start, goal=a.goal, obstacles=s.obstacles, limits=s.limits, weights=s.weights
+    )
+    out, paths = np.empty((len(seeds), UPDATES + 1, 4)), []
+    for j, sd in enumerate(seeds):
+        rng = agent_rng(sd, a.id, 0)
+        A, ess = np.zeros((s.episode.horizon_steps, 3)), float("nan")
+        for n in range(UPDATES + 1):
+            if n:
+                r = best_response(A, problem, prior, a.beta, 5, rng)
+                A, ess = r.A_bar, r.ess
+            _, pos = plan_rollout(a.start, A, prior, a.goal, s.limits)
+            U = float(trajectory_utility(pos, a.goal, s.obstacles, s.weights))
+            rms = float(np.sqrt((A**2).sum(axis=1).mean()))
+            out[j, n] = (U, float(np.linalg.norm(pos[-1] - a.goal)), rms, ess)
+            if j == 0:
+                paths.append(pos)
+    return out, paths
+
+
 def snapshots(cfg: RunConfig) -> Result:
-    """The plan after each of the first five updates at the start of Env1, D = 5 (paper Fig. 4)."""
+    """The plan after each of the first five updates at the start of Env1, D = 5 (paper Fig. 4),
+    over seeds."""
     res = Result(
         "snapshots",
-        "Plans over the first 5 updates, D = 5, Env1",
-        ["prior", "update", "utility", "end_distance_m"],
+        "Plans over the first 5 updates at the start of Env1, D = 5 (update 0: the prior alone)",
+        ["prior", "update", "utility", "end_distance_m", "residual_mps", "ess"],
     )
     s = load_scenario("env1").with_overrides(beta=0.03)
     a = s.agents[0]
-    fig, axes = plt.subplots(2, 5, figsize=(16, 6.5), sharex=True, sharey=True)
-    utilities = {}
+    seeds = seeds_of(cfg)
+    fig, axes = plt.subplots(2, UPDATES, figsize=(16, 6.5), sharex=True, sharey=True)
+    est: dict[tuple[str, int], dict[str, object]] = {}
     for row, spec in enumerate((INFORMED, UNIFORM)):
-        prior = parse_prior_spec(spec).load()
-        problem = AgentProblem(
-            x0=a.start, goal=a.goal, obstacles=s.obstacles, limits=s.limits, weights=s.weights
-        )
-        rng = agent_rng(0, a.id, 0)
-        A = np.zeros((s.episode.horizon_steps, 3))
-        for n in range(5):
-            A = best_response(A, problem, prior, a.beta, 5, rng).A_bar
-            _, pos = plan_rollout(a.start, A, prior, a.goal, s.limits)
-            U = float(trajectory_utility(pos, a.goal, s.obstacles, s.weights))
-            utilities[(spec, n)] = U
-            res.rows.append(
-                {
-                    "prior": spec.split(":")[0],
-                    "update": n + 1,
-                    "utility": U,
-                    "end_distance_m": float(np.linalg.norm(pos[-1] - a.goal)),
-                }
-            )
+        label = spec.split(":")[0]
+        runs, paths = _snapshot_runs(s, a, spec, seeds)
+        for n in range(UPDATES + 1):
+            r = {
+                "prior": label,
+                "update": n,
+                **{k: bootstrap(runs[:, n, c]) for c, k in enumerate(res.columns[2:])},
+            }
+            est[(label, n)] = r
+            res.rows.append(r)
+        for n in range(UPDATES):
             ax = axes[row, n]
-            for cx, cy, _, r in s.obstacles.spheres:
-                ax.add_patch(plt.Circle((cx, cy), r, color="0.7"))
-            p = np.vstack([a.start, pos])
+            for cx, cy, _, rad in s.obstacles.spheres:
+                ax.add_patch(plt.Circle((cx, cy), rad, color="0.7"))
+            p = np.vstack([a.start, paths[n + 1]])
             ax.plot(p[:, 0], p[:, 1], "-o", ms=2, color="C1" if row else "C0")
             ax.plot(*a.goal[:2], "*", ms=12, color="k")
-            ax.set_title(f"{spec.split(':')[0]}, update {n + 1}", fontsize=9)
+            ax.set_title(f"{label}, update {n + 1}", fontsize=9)
             ax.set_aspect("equal")
             ax.set_xlim(0, 10)
             ax.set_ylim(0, 10)
     fig.suptitle(
-        "Plans after each of the first five updates (D = 5; top: Informed-BR, bottom: Uniform-BR)"
+        "Plans after each of the first five updates, seed 0 "
+        "(D = 5; top: Informed-BR, bottom: Uniform-BR)"
     )
     fig.tight_layout()
     cfg.out.mkdir(parents=True, exist_ok=True)
     fig.savefig(cfg.out / "snapshots.png", dpi=100)
     plt.close(fig)
-    inf5, uni5 = utilities[(INFORMED, 4)], utilities[(UNIFORM, 4)]
+    inf = [est[("informed", n)]["utility"] for n in range(UPDATES + 1)]
+    uni = [est[("uniform", n)]["utility"] for n in range(UPDATES + 1)]
     res.claims.append(
         Claim(
-            "With 5 samples the informed plan is satisfactory after 5 updates, "
-            "the uniform one is not",
+            "With 5 samples the informed plan beats the uniform one at each of the first 5 updates",
             "Fig. 4",
-            f"utility after 5 updates {inf5:.0f} vs {uni5:.0f}",
-            inf5 > uni5,
+            ", ".join(
+                f"{i.value:.0f} vs {u.value:.0f}" for i, u in zip(inf[1:], uni[1:], strict=True)
+            ),
+            all_of(compare(i, u) for i, u in zip(inf[1:], uni[1:], strict=True)),
+        )
+    )
+    res.claims.append(
+        Claim(
+            "The informed plan improves from update 1 to update 5",
+            "Fig. 4: adapts from the default to a satisficing path",
+            f"utility {inf[1]:.0f} -> {inf[UPDATES]:.0f}",
+            compare(inf[UPDATES], inf[1]),
+        )
+    )
+    rms = [est[("informed", n)]["residual_mps"] for n in (1, UPDATES)]
+    res.claims.append(
+        Claim(
+            "Why not: at D = 5 the informed residual mean random-walks away from the prior's "
+            "plan (its RMS grows from update 1 to 5)",
+            "-",
+            f"residual RMS {rms[0]:.2f} -> {rms[1]:.2f} m/s; the prior alone: {inf[0]:.0f}",
+            compare(rms[1], rms[0]),
+            kind="ours",
         )
     )
     return res

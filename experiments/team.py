@@ -4,7 +4,6 @@ informed agents mixed into a uniform team (B3)."""
 from __future__ import annotations
 
 import sys
-from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -17,120 +16,178 @@ from experiments.common import (
     RunConfig,
     seeds_of,
     uniform_vs_informed,
+    versus,
     with_priors,
 )
-from experiments.plots import plot_bars, plot_lines
-from experiments.score import baseline_utilities, fly, normalized, run_utility
+from experiments.plots import plot_metrics
+from experiments.score import (
+    METRICS,
+    baseline_utilities,
+    expert_of,
+    fly,
+    fly_random,
+    measures_of,
+    outcome,
+    run_utility,
+)
+from experiments.stats import all_of, compare
 from scenario.files import load_scenario
+
+# The paper's team worlds (five agents sharing a goal) and ours with crossing traffic (five
+# distinct goals through shared clutter, a tight T), chosen on the uniform team alone
+# (scenario/shipped/crossing-team.toml says how) so that the budget question can be answered.
+CROSSING = "crossing-team"
+
+
+def _b1_world(res: Result, world: str, Ds, seeds: list[int]) -> dict:
+    base = load_scenario(world).with_overrides(beta=0.1)
+    bl = baseline_utilities(base, seeds)
+    return {
+        D: uniform_vs_informed(res, base.with_overrides(num_samples=D), seeds, bl, world=world, D=D)
+        for D in tqdm(Ds, desc=f"B1 {world}", file=sys.stderr)
+    }
+
+
+def _utilities(s, runs, idx) -> tuple[np.ndarray, ...]:
+    """Per-seed J of each list of flown trajectories, for the agents ``idx``."""
+    return tuple(np.array([run_utility(s, p, idx) for p in r]) for r in runs)
 
 
 def b1(cfg: RunConfig) -> Result:
-    """Five agents in Env1: the score against D (panel B1)."""
+    """Five agents: the score against D, in Env1 (panel B1) and in crossing traffic (ours)."""
     res = Result(
-        "B1", "Five agents in Env1: score against D (beta 0.1)", ["D", "uniform", "informed"]
+        "B1",
+        "Five agents: score against D (beta 0.1), Env1 and crossing traffic",
+        ["world", "D", "prior", *METRICS],
     )
     seeds = seeds_of(cfg)
-    base = load_scenario("env1-team").with_overrides(beta=0.1)
-    bl = baseline_utilities(base, seeds)
     Ds = (25, 400) if cfg.quick else (25, 50, 100, 200, 400)
-    for D in tqdm(Ds, desc="B1", file=sys.stderr):
-        res.rows.append(uniform_vs_informed(base.with_overrides(num_samples=D), seeds, bl, D=D))
-    last = res.rows[-1]
-    res.claims.append(
-        Claim(
-            "At D = 400 five informed agents outscore five uniform ones",
-            "about 0.80 vs about 0.40",
-            f"{last['informed']:.2f} vs {last['uniform']:.2f}",
-            last["informed"] > last["uniform"],
+    for world in ("env1-team", CROSSING):
+        m = _b1_world(res, world, Ds, seeds)[Ds[-1]]
+        for metric, what in (
+            ("score", "outscore"),
+            ("at_goal", "reach their goals more often than"),
+        ):
+            res.claims.append(
+                Claim(
+                    f"{world}, D = {Ds[-1]}: five informed agents {what} five uniform ones",
+                    "about 0.80 vs about 0.40 (score)",
+                    versus(m, metric),
+                    compare(getattr(m["informed"], metric), getattr(m["uniform"], metric)),
+                )
+            )
+        uni = m["uniform"].at_goal
+        res.claims.append(
+            Claim(
+                f"{world}: the uniform team at D = {Ds[-1]} reaches its goals in at most 60% of "
+                "agent-runs (the world is hard enough to ask the question)",
+                "-",
+                f"{uni:.2f}",
+                uni.value <= 0.6,
+                kind="ours",
+            )
         )
-    )
-    plot_lines(res, "D", ["uniform", "informed"], cfg, xlabel="samples D", logx=True)
+    for world in ("env1-team", CROSSING):
+        sub = Result(f"B1-{world}" if world != "env1-team" else "B1", res.title, res.columns,
+                     [r for r in res.rows if r["world"] == world])  # fmt: skip
+        plot_metrics(sub, "D", cfg, xlabel="samples D", logx=True)
     return res
 
 
 def b2(cfg: RunConfig) -> Result:
-    """Five agents in each of Env1-Env3 at D = 400 (panel B2)."""
-    res = Result("B2", "Five agents across Env1-Env3 at D = 400", ["world", "uniform", "informed"])
+    """Five agents in each of Env1-Env3 and in crossing traffic at D = 400 (panel B2)."""
+    res = Result(
+        "B2", "Five agents across the worlds at D = 400 (beta 0.1)", ["world", "prior", *METRICS]
+    )
     seeds = seeds_of(cfg)[: max(2, cfg.seeds // (2 if cfg.quick else 1))]
-    held = []
-    for env in tqdm(("env1", "env2", "env3"), desc="B2", file=sys.stderr):
-        base = load_scenario(f"{env}-team").with_overrides(beta=0.1, num_samples=400)
+    worlds = ("env1", "env2", "env3", "crossing")
+    by = {}
+    for env in tqdm(worlds, desc="B2", file=sys.stderr):
+        name = CROSSING if env == "crossing" else f"{env}-team"
+        base = load_scenario(name).with_overrides(beta=0.1, num_samples=400)
         bl = baseline_utilities(base, seeds)
-        res.rows.append(uniform_vs_informed(base, seeds, bl, world=env))
-        held.append(res.rows[-1]["informed"] > res.rows[-1]["uniform"])
-    e3 = res.rows[-1]
+        by[env] = uniform_vs_informed(res, base, seeds, bl, world=env)
+    parts = [(w, compare(m["informed"].score, m["uniform"].score)) for w, m in by.items()]
     res.claims.append(
         Claim(
             "Informed-BR outscores Uniform-BR in every world, with five agents",
             "yes; Env3 about 0.5 vs 0.2",
-            ", ".join(f"{r['world']} {r['informed']:.2f} vs {r['uniform']:.2f}" for r in res.rows),
-            all(held),
+            "; ".join(f"{w} {versus(by[w])} ({v})" for w, v in parts),
+            all_of(v for _, v in parts),
         )
     )
+    e3 = by["env3"]
     res.claims.append(
         Claim(
-            "Env3 is hardest for both",
+            "Env3 is hardest for both (score below Env1's)",
             "both lower in Env3",
-            f"Env3 {e3['informed']:.2f} / {e3['uniform']:.2f}",
-            e3["informed"] <= max(r["informed"] for r in res.rows[:2])
-            and e3["uniform"] <= max(r["uniform"] for r in res.rows[:2]),
+            f"Env3 {e3['informed'].score:.2f} / {e3['uniform'].score:.2f}, Env1 "
+            f"{by['env1']['informed'].score:.2f} / {by['env1']['uniform'].score:.2f}",
+            all_of(compare(by["env1"][p].score, e3[p].score) for p in ("informed", "uniform")),
         )
     )
-    plot_bars(res, "world", ["uniform", "informed"], cfg)
+    plot_metrics(res, "world", cfg, xlabel="world", bars=True)
     return res
 
 
 def b3(cfg: RunConfig) -> Result:
-    """k of five uniform agents replaced by informed ones: group and subgroup scores (panels B3)."""
+    """k of five uniform agents replaced by informed ones: group and subgroup scores (panels B3),
+    at the paper's D = 400, in Env1 and in crossing traffic."""
     res = Result(
         "B3",
-        "k of 5 Uniform-BR agents replaced by Informed-BR ones (Env1, D = 100)",
-        ["k", "group", "informed_subgroup", "uniform_subgroup"],
+        "k of 5 Uniform-BR agents replaced by Informed-BR ones (D = 400, beta 0.1)",
+        ["world", "k", "scored", *METRICS],
     )
     seeds = seeds_of(cfg)
-    base = load_scenario("env1-team").with_overrides(beta=0.1, num_samples=100, prior=UNIFORM)
+    D = 100 if cfg.quick else 400
     ks = (0, 2, 5) if cfg.quick else (0, 1, 2, 3, 4, 5)
-    bl_all = baseline_utilities(base, seeds)
-    for k in tqdm(ks, desc="B3", file=sys.stderr):
-        s = with_priors(base, {i: INFORMED for i in range(k)})
-        inf_idx, uni_idx = list(range(k)), list(range(k, 5))
-        Js = [fly(s, sd) for sd in seeds]
-        row: dict[str, Any] = {"k": k}
-        for label, idx in (
-            ("group", None),
-            ("informed_subgroup", inf_idx),
-            ("uniform_subgroup", uni_idx),
-        ):
-            if idx == []:
-                row[label] = None
-                continue
-            J_pi = np.array([run_utility(s, pos, idx) for pos in Js])
-            J_r, J_e = bl_all if idx is None else baseline_utilities(base, seeds, agents=idx)
-            row[label] = normalized(J_pi, J_r, J_e, seeds=seeds).score
-        res.rows.append(row)
-    g = [r["group"] for r in res.rows]
-    res.claims.append(
-        Claim(
-            "The group improves as informed agents replace uniform ones",
-            "rising curve",
-            " -> ".join(f"{v:.2f}" for v in g),
-            g[-1] > g[0],
+    for world in ("env1-team",) if cfg.quick else ("env1-team", CROSSING):
+        base = load_scenario(world).with_overrides(beta=0.1, num_samples=D, prior=UNIFORM)
+        rand = [fly_random(base, sd) for sd in seeds]
+        expert = [fly(expert_of(base), sd) for sd in seeds]
+
+        group, uni = {}, {}
+        for k in tqdm(ks, desc=f"B3 {world}", file=sys.stderr):
+            s = with_priors(base, {i: INFORMED for i in range(k)})
+            pos = [fly(s, sd) for sd in seeds]
+            for label, idx in (
+                ("group", None),
+                ("informed", list(range(k))),
+                ("uniform", list(range(k, 5))),
+            ):
+                if idx == []:
+                    continue
+                m = measures_of(
+                    s,
+                    [outcome(s, p, idx) for p in pos],
+                    _utilities(base, (rand, expert), idx),
+                    seeds,
+                )
+                res.rows.append(m.row(world=world, k=k, scored=label))
+                if label == "group":
+                    group[k] = m
+                elif label == "uniform":
+                    uni[k] = m
+        res.claims.append(
+            Claim(
+                f"{world}: the group improves as informed agents replace uniform ones",
+                "rising curve",
+                " -> ".join(f"{m.score.value:.2f}" for m in group.values())
+                + f" (k={ks[0]}: {group[ks[0]].score:.2f}, k={ks[-1]}: {group[ks[-1]].score:.2f})",
+                compare(group[ks[-1]].score, group[ks[0]].score),
+            )
         )
-    )
-    u = [(r["k"], r["uniform_subgroup"]) for r in res.rows if r["uniform_subgroup"] is not None]
-    res.claims.append(
-        Claim(
-            "The remaining uniform agents improve too",
-            "the uniform group's curve rises",
-            " -> ".join(f"k={k}: {v:.2f}" for k, v in u),
-            u[-1][1] > u[0][1],
+        k_last = max(uni)
+        res.claims.append(
+            Claim(
+                f"{world}: the remaining uniform agents improve too",
+                "the uniform group's curve rises",
+                f"k=0: {uni[0].score:.2f}, k={k_last}: {uni[k_last].score:.2f}",
+                compare(uni[k_last].score, uni[0].score),
+            )
         )
+    sub = Result(
+        res.name, res.title, res.columns, [r for r in res.rows if r["world"] == "env1-team"]
     )
-    plot_lines(
-        res,
-        "k",
-        ["group", "informed_subgroup", "uniform_subgroup"],
-        cfg,
-        xlabel="informed agents k",
-    )
+    plot_metrics(sub, "k", cfg, xlabel="informed agents k", series="scored")
     return res

@@ -26,6 +26,10 @@ class EpisodeConfig:
         goal_tolerance_m: an agent within this distance of its goal has reached it.
         stop_at_goal: end the episode once every agent is within tolerance at once.
         seed: run seed; agent i plans tick t with ``agent_rng(seed, id_i, t)``.
+        warm_start: start each tick's plan from the previous tick's, shifted by the executed
+            step (the default; docs/planner.md). ``False`` starts every tick from a zero mean as
+            Algorithm 1, line 1 says; the experiments measure the difference (ablation
+            ``warm-start``).
         plan_fresh_ticks: distributed runs: a plan older than this many ticks is not executed
             (its drone holds) and counts as an obstacle to its peers (in-process plans are
             always of the current tick).
@@ -40,6 +44,7 @@ class EpisodeConfig:
     stop_at_goal: bool = True
     seed: int = 0
     plan_fresh_ticks: int = 3
+    warm_start: bool = True
 
 
 @dataclass(frozen=True)
@@ -145,7 +150,7 @@ def run_episode(
                     for u, ag in zip(res.last, agents, strict=True)]  # fmt: skip
         plans.append(res.positions)
         traj.append(x.copy())
-        A = shift_plan(res.A_bars)
+        A = shift_plan(res.A_bars) if config.warm_start else np.zeros_like(A)
         at_goal = np.linalg.norm(x - goals, axis=1) <= config.goal_tolerance_m
         reached[(reached < 0) & at_goal] = t + 1
         if on_step is not None:

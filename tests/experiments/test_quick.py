@@ -1,15 +1,21 @@
-"""`python -m experiments run all --quick`: every experiment at a reduced size, and the direction
-of each of the paper's claims."""
+"""`python -m experiments run all --quick`: every experiment at a reduced size, and each of the
+paper's claims judged by the interval rule (`experiments.stats`)."""
 
 import pytest
 
 from experiments.cli import EXPERIMENTS, run
 from experiments.common import RunConfig
 
-# Claims whose direction our reproduction does not show, with the reason (docs/results.md).
-KNOWN_DIFFERENCES = {
-    ("B2", "Env3 is hardest for both"): "normalizing by a uniform D=2000 expert hides the drop",
-    ("B3", "The remaining uniform agents improve too"): "in our Env1 they lose a little",
+# The paper's claims and the verdict the quick run (3 seeds, reduced sizes) gives them. A claim
+# listed "holds" must hold; one listed "not separated" must at least not be contradicted; one
+# listed "contradicted" is a difference from the paper that docs/results.md explains. Any
+# paper claim missing from this table must hold.
+EXPECTED = {
+    # 3 seeds cannot separate the worlds at D = 30 (the full run's verdicts: docs/results.md).
+    ("A2", "Informed-BR outperforms Uniform-BR in every world at D = 30"): "not separated",
+    # The prior's own plan is already the best a 20-step plan reaches at the start of Env1; at
+    # D = 5 the residual mean random-walks away from it (docs/results.md, snapshots).
+    ("snapshots", "The informed plan improves from update 1 to update 5"): "contradicted",
 }
 
 
@@ -28,14 +34,18 @@ def test_every_experiment_writes_its_csv_and_plot(quick_results):
 
 
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
-def test_the_papers_claims_hold_in_direction(quick_results, name):
+def test_the_papers_claims_get_their_expected_verdict(quick_results, name):
     _, results = quick_results
     res = next(r for r in results if r.name == name)
     assert res.claims, f"{name} checks no claim"
     for c in res.claims:
-        if (name, c.text) in KNOWN_DIFFERENCES or c.kind == "ours":
-            continue  # ours beyond the paper are findings, reported in docs/results.md
-        assert c.holds, f"{name}: {c.text}: paper {c.paper}, ours {c.ours}"
+        if c.kind == "ours":
+            continue  # findings beyond the paper, reported in docs/results.md either way
+        want = EXPECTED.get((name, c.text), "holds")
+        if want == "not separated":
+            assert c.verdict != "contradicted", f"{name}: {c.text}: {c.ours}"
+        else:
+            assert c.verdict == want, f"{name}: {c.text}: paper {c.paper}, ours {c.ours}"
 
 
 def test_quick_mode_is_quick(quick_results):
