@@ -442,7 +442,7 @@ def _main(argv: Sequence[str] | None) -> int:
             return run_op(args)
         if args.command == "scenarios":
             for name in shipped_scenarios():
-                print(f"{name:<12} {load_scenario(name).description}")
+                print(f"{name:<14} {load_scenario(name).description}")
             return EXIT_OK
         cfg = LaunchConfig(
             scenario=args.scenario,

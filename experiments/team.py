@@ -116,14 +116,18 @@ def b2(cfg: RunConfig) -> Result:
             all_of(v for _, v in parts),
         )
     )
-    e3 = by["env3"]
+    e3, e1 = by["env3"], by["env1"]
     res.claims.append(
         Claim(
-            "Env3 is hardest for both (score below Env1's)",
+            "Env3 is hardest for both (judged on the arrival score: the normalized score is "
+            "relative to each world's own expert and cannot rank worlds)",
             "both lower in Env3",
-            f"Env3 {e3['informed'].score:.2f} / {e3['uniform'].score:.2f}, Env1 "
-            f"{by['env1']['informed'].score:.2f} / {by['env1']['uniform'].score:.2f}",
-            all_of(compare(by["env1"][p].score, e3[p].score) for p in ("informed", "uniform")),
+            f"arrival score, informed / uniform: Env3 {e3['informed'].arrival:.2f} / "
+            f"{e3['uniform'].arrival:.2f}, Env1 {e1['informed'].arrival:.2f} / "
+            f"{e1['uniform'].arrival:.2f}; normalized score Env3 {e3['informed'].score.value:.2f}"
+            f" / {e3['uniform'].score.value:.2f}, Env1 {e1['informed'].score.value:.2f} / "
+            f"{e1['uniform'].score.value:.2f}",
+            all_of(compare(e1[p].arrival, e3[p].arrival) for p in ("informed", "uniform")),
         )
     )
     plot_metrics(res, "world", cfg, xlabel="world", bars=True)

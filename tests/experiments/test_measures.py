@@ -45,7 +45,9 @@ def test_the_arrival_score_is_one_on_the_straight_line_and_zero_when_not_arrivin
     # It can only be 1 if nothing is in the way; Env1 has a sphere on the line, so the flown
     # line collides and the collision voids the arrival.
     assert o.arrival[0] == (1.0 if o.collision_steps[0] == 0 else 0.0)
-    slow = np.array([a + direction * min(k * step / 2, np.linalg.norm(g - a)) for k in range(T + 1)])
+    slow = np.array(
+        [a + direction * min(k * step / 2, np.linalg.norm(g - a)) for k in range(T + 1)]
+    )
     o2 = outcome(s, slow[:, None, :])
     if o2.collision_steps[0] == 0:
         assert o2.arrival[0] == pytest.approx(t_opt / o2.reached_step[0])
@@ -60,7 +62,7 @@ def test_a_drone_that_never_moves_has_not_gone_through_the_window():
         assert not through_window(np.repeat(start[None], 10, axis=0))
     x = np.linspace(3.0, 5.0, 11)
     inside = np.stack([x, np.full_like(x, 3.0), np.full_like(x, 1.5)], axis=1)
-    outside = inside + [0.0, 2.0, 0.0]
+    outside = inside + np.array([0.0, 2.0, 0.0])
     assert through_window(inside) and not through_window(outside)
 
 

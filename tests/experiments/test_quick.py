@@ -16,6 +16,22 @@ EXPECTED = {
     # The prior's own plan is already the best a 20-step plan reaches at the start of Env1; at
     # D = 5 the residual mean random-walks away from it (docs/results.md, snapshots).
     ("snapshots", "The informed plan improves from update 1 to update 5"): "contradicted",
+    # In the paper's Env1 team world both teams reach every goal at D = 400: nothing to separate.
+    (
+        "B1",
+        "env1-team, D = 400: five informed agents reach their goals more often than five uniform "
+        "ones",
+    ): "not separated",
+    # Three seeds do not separate the teams in crossing traffic (the full run: docs/results.md).
+    ("B1", "crossing-team, D = 400: five informed agents outscore five uniform ones"): (
+        "not separated"
+    ),
+    (
+        "B1",
+        "crossing-team, D = 400: five informed agents reach their goals more often than five "
+        "uniform ones",
+    ): "not separated",
+    ("B3", "env1-team: the remaining uniform agents improve too"): "not separated",
 }
 
 
