@@ -6,8 +6,9 @@
 - ``A3-auto``: the informed prior with ``sigma=auto`` (the spread follows the weights' ESS)
   beside the hand-tuned spreads of A3, in every world.
 
-Their claims are ours (``kind = "ours"``): each says where the automatic choice matches or beats
-the best hand-set one, judged on the 95% intervals, and reports it either way.
+Their claims are ours (``kind = "ours"``): each says whether the automatic choice scores higher
+than the hand-set one, by the interval rule (`experiments.stats`): holds (it beats it), not
+separated (it matches it within the intervals), contradicted (it is worse); reported either way.
 """
 
 from __future__ import annotations
@@ -20,9 +21,14 @@ from tqdm import tqdm
 from experiments.common import INFORMED, UNIFORM, Claim, Result, RunConfig, seeds_of
 from experiments.plots import plot_bars, plot_lines
 from experiments.score import Score, baseline_utilities, score_policy
+from experiments.stats import Estimate, compare
 from scenario.files import Scenario, load_scenario
 
 BUDGETS = (0.5, 1.0, 2.0, 4.0)
+
+
+def _est(r: Score) -> Estimate:
+    return Estimate(r.score, r.ci_low, r.ci_high)
 
 
 def _score(s: Scenario, seeds: list[int], bl, row: dict[str, Any], label: str) -> Score:
@@ -56,12 +62,12 @@ def _budget_sweep(name: str, title: str, scenario: str, beta: float, Ds, cfg: Ru
             label, r = top
             res.claims.append(
                 Claim(
-                    f"D = {D}, {row['prior']}: the best budget ({label} bits) scores at least as "
-                    f"well as the paper's beta {beta:g}",
+                    f"D = {D}, {row['prior']}: the best budget ({label} bits) scores higher than "
+                    f"the paper's beta {beta:g}",
                     "- (the paper sets beta by hand)",
                     f"{r.score:.2f} [{r.ci_low:.2f}, {r.ci_high:.2f}] vs {fixed.score:.2f} "
                     f"[{fixed.ci_low:.2f}, {fixed.ci_high:.2f}]",
-                    r.ci_high >= fixed.score,
+                    compare(_est(r), _est(fixed)),
                     kind="ours",
                 )
             )
@@ -121,11 +127,11 @@ def a3_auto(cfg: RunConfig) -> Result:
         b = scores[top]
         res.claims.append(
             Claim(
-                f"{env}: sigma=auto matches the best hand-tuned spread (sigma {top:g})",
+                f"{env}: sigma=auto scores higher than the best hand-tuned spread (sigma {top:g})",
                 "- (the paper tunes sigma by hand)",
                 f"auto {auto.score:.2f} [{auto.ci_low:.2f}, {auto.ci_high:.2f}] vs sigma "
                 f"{top:g} {b.score:.2f} [{b.ci_low:.2f}, {b.ci_high:.2f}]",
-                auto.ci_high >= b.score,
+                compare(_est(auto), _est(b)),
                 kind="ours",
             )
         )

@@ -81,10 +81,11 @@ def format_result(res: Result) -> str:
 def update_results_md(res: Result, cfg: RunConfig) -> None:
     """Rewrite this experiment's section of docs/results.md (between its markers)."""
     text = RESULTS_MD.read_text() if RESULTS_MD.exists() else "# Results\n"
+    flags = " --distributed" if any(r.get("mode") == "distributed" for r in res.rows) else ""
     body = (
         f"<!-- {res.name} -->\n{format_result(res)}\n\n"
         f"Seeds 0-{cfg.seeds - 1}; {res.seconds:.0f} s; "
-        f"`python -m experiments run {res.name} --publish`; "
+        f"`python -m experiments run {res.name}{flags} --publish`; "
         f"CSV and plot: `experiments/out/{res.name}.csv`, `.png`.\n<!-- /{res.name} -->"
     )
     pattern = re.compile(rf"<!-- {re.escape(res.name)} -->.*?<!-- /{re.escape(res.name)} -->", re.S)
