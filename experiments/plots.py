@@ -105,6 +105,8 @@ def plot_metrics(
             ax.set_xticks(np.arange(len(xs_all)) + w * (len(groups) - 1) / 2, xs_all)
         elif logx:
             ax.set_xscale("log")
+            ax.set_xticks(xs_all, [str(v) for v in xs_all])
+            ax.minorticks_off()
         ax.set(xlabel=xlabel, ylabel=label)
         ax.grid(alpha=0.3)
     axes[0].legend()

@@ -88,7 +88,8 @@ def b1(cfg: RunConfig) -> Result:
             )
         )
     for world in ("env1-team", CROSSING):
-        sub = Result(f"B1-{world}" if world != "env1-team" else "B1", res.title, res.columns,
+        title = f"Five agents in {world}: score against D (beta 0.1)"
+        sub = Result(f"B1-{world}" if world != "env1-team" else "B1", title, res.columns,
                      [r for r in res.rows if r["world"] == world])  # fmt: skip
         plot_metrics(sub, "D", cfg, xlabel="samples D", logx=True)
     return res
