@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import tempfile
 import threading
@@ -368,6 +369,8 @@ class AgentNode:
         self.rate = PlanningRate(cfg.max_rate_hz, 1.0 / world.dt_s)
         self.position: np.ndarray | None = None
         self.state_stamp_ns = 0  # wall-clock stamp of the state the plans start from
+        self._positions_cache: tuple[WorldState, dict[str, np.ndarray]] | None = None
+        self._decoded: dict[str, tuple[Plan, np.ndarray]] = {}
         self.tick = -1
         self.state_name = "waiting"
         self.ctl = threading.Lock()  # guards the operator controls below
@@ -555,7 +558,11 @@ class AgentNode:
             if len(recent) > 1 and recent[-1] > recent[0]
             else 0.0
         )
-        lat = np.array(self.inbox.latency_ms) if self.inbox.latency_ms else None
+        lat = (
+            np.percentile(np.array(self.inbox.latency_ms), [50, 99])
+            if self.inbox.latency_ms
+            else None
+        )
         prior, beta, goal = self.controls()
         with self.inbox.cond:
             alive = set(self.inbox.alive)
@@ -578,8 +585,8 @@ class AgentNode:
             ess=self.ess,
             kl_budget_bits=self.kl_budget_bits,
             kl_bits=self.kl_bits,
-            peer_latency_p50_ms=None if lat is None else float(np.percentile(lat, 50)),
-            peer_latency_p99_ms=None if lat is None else float(np.percentile(lat, 99)),
+            peer_latency_p50_ms=None if lat is None else float(lat[0]),
+            peer_latency_p99_ms=None if lat is None else float(lat[1]),
             peers_alive=sorted(alive - {self.id}),
             bad_messages=self.bad.snapshot(),
         )
@@ -587,7 +594,23 @@ class AgentNode:
 
     # --- planning --------------------------------------------------------------------------
     def _positions_of(self, st: WorldState) -> dict[str, np.ndarray]:
-        return {d.id: np.array(d.position, dtype=np.float64) for d in st.drones}
+        # The free clock replans many times per world state: convert each state once.
+        cached = self._positions_cache
+        if cached is not None and cached[0] is st:
+            return cached[1]
+        pos = {d.id: np.array(d.position, dtype=np.float64) for d in st.drones}
+        self._positions_cache = (st, pos)
+        return pos
+
+    def _decoded_positions(self, peer: str, plan: Plan) -> np.ndarray:
+        """A peer's predicted positions, decoded once per plan received (the free clock
+        replans many times per plan)."""
+        cached = self._decoded.get(peer)
+        if cached is not None and cached[0] is plan:
+            return cached[1]
+        pos = plan.positions.to_numpy("positions", (self.H, 3))
+        self._decoded[peer] = (plan, pos)
+        return pos
 
     def _peer_array(
         self, st_pos: dict[str, np.ndarray], plans: dict[str, Plan], tick: int, alive: set[str]
@@ -600,18 +623,14 @@ class AgentNode:
         """
         peers = self.peers
         if self.map.clock == "free" and self.position is not None:
-            far = self.reach_m
-            peers = [
-                p
-                for p in peers
-                if p not in st_pos or np.linalg.norm(st_pos[p] - self.position) <= far
-            ]
+            far, here = self.reach_m, self.position
+            peers = [p for p in peers if p not in st_pos or math.dist(st_pos[p], here) <= far]
         out = np.empty((len(peers), self.H, 3))
         for j, peer in enumerate(peers):
             p = plans.get(peer)
             age = tick - p.tick if p is not None else -1
             if p is not None and peer in alive and 0 <= age <= self.fresh_ticks:
-                out[j] = plan_at_age(p.positions.to_numpy("positions", (self.H, 3)), age)
+                out[j] = plan_at_age(self._decoded_positions(peer, p), age)
             else:
                 out[j] = st_pos.get(peer, np.full(3, 1e6))
         return np.ascontiguousarray(out) if peers else np.zeros((0, self.H, 3))

@@ -326,9 +326,9 @@ def _floats_finite(obj: Any, path: str) -> str | None:
 
 def _check(msg: _Msg, horizon: int | None) -> None:
     """Checks beyond the struct types: finiteness, ids, array shapes."""
-    for f in msgspec.structs.fields(msg):
-        value = getattr(msg, f.name)
-        bad = _floats_finite(value, f.name)
+    for name in msg.__struct_fields__:  # a tuple on the class (structs.fields() re-reads types)
+        value = getattr(msg, name)
+        bad = _floats_finite(value, name)
         if bad:
             raise ValueError(f"{bad} is not finite ({value!r})")
     if isinstance(msg, Plan):

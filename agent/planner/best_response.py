@@ -19,7 +19,7 @@ import numpy as np
 
 from agent.planner.dynamics import Limits, clip_speed
 from agent.planner.geometry import Obstacles
-from agent.planner.mlp_rollout import mlp_closed_loop_utilities
+from agent.planner.mlp_rollout import mlp_closed_loop_plan, mlp_closed_loop_utilities
 from agent.planner.utility import (
     NO_PEERS,
     KernelDynamics,
@@ -216,6 +216,10 @@ def plan_rollout(
         actions[:] = clip_speed(A_bar, limits)
         positions[:] = s + limits.dt_s * np.cumsum(actions, axis=0)
         return actions, positions
+    policy = prior.compiled_policy(goal)
+    if policy is not None:  # an MLP policy: the whole closed loop in one kernel call
+        dyn = KernelDynamics(limits.dt_s, limits.speed_min_mps, limits.speed_max_mps)
+        return mlp_closed_loop_plan(s, np.ascontiguousarray(A_bar, dtype=np.float64), policy, dyn)
     for k in range(H):
         a = clip_speed(prior.act(s[None, :], goal)[0] + A_bar[k], limits)
         s = s + limits.dt_s * a

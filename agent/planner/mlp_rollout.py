@@ -221,3 +221,33 @@ def mlp_closed_loop_utilities(x0, A_bar, dA, goal, policy, world, dyn, rew):
             pz[d] += s * az
         add_step_cost(k, px, py, pz, U, goal, world, rew)
     return U
+
+
+@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
+def mlp_closed_loop_plan(x0, A_bar, policy, dyn):
+    """The plan a residual mean stands for under an MLP policy: ``a = clip(pi(s) + A_bar)``
+    step by step from ``x0`` (what `plan_rollout` computes, in one call).
+
+    Returns:
+        ``(actions, positions)``: (H, 3) feasible commands [m/s] and (H, 3) positions [m].
+    """
+    dt, vmin, vmax = dyn
+    H = A_bar.shape[0]
+    px, py, pz = np.full(1, x0[0]), np.full(1, x0[1]), np.full(1, x0[2])
+    h1 = np.empty((1, policy.Wp.shape[1]), np.float32)
+    h2 = np.empty((1, policy.W2.shape[1]), np.float32)
+    pi = np.empty((1, 3), np.float32)
+    actions = np.empty((H, 3))
+    positions = np.empty((H, 3))
+    for k in range(H):
+        _forward(px, py, pz, policy, h1, h2, pi)
+        ax = pi[0, 0] + A_bar[k, 0]
+        ay = pi[0, 1] + A_bar[k, 1]
+        az = pi[0, 2] + A_bar[k, 2]
+        s = speed_scale(ax, ay, az, dt, vmin, vmax) / dt
+        actions[k, 0], actions[k, 1], actions[k, 2] = s * ax, s * ay, s * az
+        px[0] += dt * actions[k, 0]
+        py[0] += dt * actions[k, 1]
+        pz[0] += dt * actions[k, 2]
+        positions[k, 0], positions[k, 1], positions[k, 2] = px[0], py[0], pz[0]
+    return actions, positions

@@ -266,12 +266,13 @@ class InformedPrior(Prior):
         self._sigma0 = self.sigma_mps
         self.executor = "onnxruntime" if executor == "onnxruntime" or pm.mlp is None else "compiled"
         self._folded: tuple[tuple[float, ...], MLPPolicy] | None = None
+        # Read on every plan and status: resolve the paths once.
+        self._shipped = self.model.path.resolve() == default_model_path().resolve()
 
     @property
     def prior_id(self) -> str:
         # The same text as the spec it came from: the shipped model goes without a path.
-        shipped = self.model.path.resolve() == default_model_path().resolve()
-        model = "" if shipped else f"model={self.model.path},"
+        model = "" if self._shipped else f"model={self.model.path},"
         sigma = "auto" if self.adaptive else f"{self.sigma_mps:g}"
         return f"informed:{model}sigma={sigma}"
 

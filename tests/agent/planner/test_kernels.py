@@ -104,3 +104,26 @@ def test_gaussian_perturbations_have_the_stated_spread():
     dA = GaussianPrior(sigma_mps=0.5, eps_mps=0.0).perturbations(np.random.default_rng(0), 4000, 20)
     assert dA.shape == (20, 3, 4000) and dA.flags.c_contiguous
     assert dA.std() == pytest.approx(0.5, rel=0.02)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_plan_kernel_matches_the_closed_loop_step_by_step(seed):
+    # plan_rollout runs an MLP prior's closed loop in one kernel call; it must fly the plan
+    # that the policy and the residual give step by step through Prior.act.
+    from agent.planner.best_response import plan_rollout
+    from agent.planner.dynamics import clip_speed
+    from agent.priors.spec import parse_prior_spec
+
+    prior = parse_prior_spec("informed:sigma=0.5").load()
+    assert prior.compiled_policy(np.zeros(3)) is not None  # the kernel path is the one tested
+    rng = np.random.default_rng(seed)
+    lim = Limits(dt_s=0.2, speed_min_mps=0.1, speed_max_mps=1.0)
+    x0, goal = rng.uniform([1, 1, 0.5], [9, 9, 3.5], (2, 3))
+    A = rng.normal(0.0, 0.8, (20, 3))
+    actions, positions = plan_rollout(x0, A, prior, goal, lim)
+    s = x0.copy()
+    for k in range(20):
+        a = clip_speed(prior.act(s[None], goal)[0] + A[k], lim)
+        s = s + lim.dt_s * a
+        np.testing.assert_allclose(actions[k], a, atol=1e-12)
+        np.testing.assert_allclose(positions[k], s, atol=1e-12)
