@@ -223,10 +223,13 @@ def mlp_closed_loop_utilities(x0, A_bar, dA, goal, policy, world, dyn, rew):
     return U
 
 
-@nb.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
+# Not fastmath: the commands must equal `clip_speed`'s to the last bit, because the world clips
+# what it executes again and a lockstep run must reproduce the in-process one exactly.
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def mlp_closed_loop_plan(x0, A_bar, policy, dyn):
     """The plan a residual mean stands for under an MLP policy: ``a = clip(pi(s) + A_bar)``
-    step by step from ``x0`` (what `plan_rollout` computes, in one call).
+    step by step from ``x0``; the same floats as `plan_rollout`'s loop through `Prior.act` and
+    `clip_speed`, in one call.
 
     Returns:
         ``(actions, positions)``: (H, 3) feasible commands [m/s] and (H, 3) positions [m].
@@ -241,13 +244,19 @@ def mlp_closed_loop_plan(x0, A_bar, policy, dyn):
     positions = np.empty((H, 3))
     for k in range(H):
         _forward(px, py, pz, policy, h1, h2, pi)
-        ax = pi[0, 0] + A_bar[k, 0]
-        ay = pi[0, 1] + A_bar[k, 1]
-        az = pi[0, 2] + A_bar[k, 2]
-        s = speed_scale(ax, ay, az, dt, vmin, vmax) / dt
-        actions[k, 0], actions[k, 1], actions[k, 2] = s * ax, s * ay, s * az
-        px[0] += dt * actions[k, 0]
-        py[0] += dt * actions[k, 1]
-        pz[0] += dt * actions[k, 2]
+        ax = np.float64(pi[0, 0]) + A_bar[k, 0]
+        ay = np.float64(pi[0, 1]) + A_bar[k, 1]
+        az = np.float64(pi[0, 2]) + A_bar[k, 2]
+        n = np.sqrt(ax * ax + ay * ay + az * az)
+        scale = 1.0
+        if n > vmax:
+            scale = vmax / n
+        elif n < vmin and n > 0.0:
+            scale = vmin / n
+        ax, ay, az = ax * scale, ay * scale, az * scale
+        actions[k, 0], actions[k, 1], actions[k, 2] = ax, ay, az
+        px[0] = px[0] + dt * ax
+        py[0] = py[0] + dt * ay
+        pz[0] = pz[0] + dt * az
         positions[k, 0], positions[k, 1], positions[k, 2] = px[0], py[0], pz[0]
     return actions, positions

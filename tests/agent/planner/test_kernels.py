@@ -125,5 +125,6 @@ def test_the_plan_kernel_matches_the_closed_loop_step_by_step(seed):
     for k in range(20):
         a = clip_speed(prior.act(s[None], goal)[0] + A[k], lim)
         s = s + lim.dt_s * a
-        np.testing.assert_allclose(actions[k], a, atol=1e-12)
-        np.testing.assert_allclose(positions[k], s, atol=1e-12)
+        # The same floats exactly: the world clips again, and lockstep must equal in-process.
+        np.testing.assert_array_equal(actions[k], a)
+        np.testing.assert_array_equal(positions[k], s)
