@@ -19,6 +19,7 @@ code is 1 when one of the paper's claims is contradicted (intervals separated th
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -107,7 +108,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.command == "list":
         for name, fn in EXPERIMENTS.items():
-            print(f"{name:<10} {fn.__doc__.strip().splitlines()[0] if fn.__doc__ else ''}")
+            doc = " ".join((fn.__doc__ or "").split())  # its first sentence, unwrapped
+            first = re.split(r"(?<=[.])\s+(?=[A-Z])", doc)[0].rstrip(".")
+            print(f"{name:<12} {first}")
         return 0
     names = list(EXPERIMENTS) if args.names == ["all"] else args.names
     unknown = [n for n in names if n not in EXPERIMENTS]
