@@ -498,14 +498,8 @@ class AgentNode:
         t0 = time.monotonic()
         prior, beta, goal = self.controls()
         start = np.array(next(a.start for a in self.map.agents if a.id == self.id), dtype=float)
-        problem = AgentProblem(
-            x0=start,
-            goal=goal,
-            obstacles=self.obstacles,
-            limits=self.limits,
-            weights=self.weights,
-            peers=np.tile(start + 1.0, (max(len(self.peers), 1), self.H, 1))[: len(self.peers)],
-        )
+        peers = np.tile(start + 1.0, (max(len(self.peers), 1), self.H, 1))[: len(self.peers)]
+        problem = self._problem(start, goal, peers)
         params = AgentParams(beta, prior, self.D, kl_budget_bits=self.kl_budget_bits)
         # The generator is a throw-away one: the run's draws stay the run's.
         agent_update(np.zeros((self.H, 3)), problem, params, np.random.default_rng(0))
@@ -664,9 +658,9 @@ class AgentNode:
         with self.ctl:
             return self._prior, self.beta, self.goal
 
-    def _update(self, x: np.ndarray, peers: np.ndarray, rng: np.random.Generator) -> None:
-        prior, beta, goal = self.controls()
-        problem = AgentProblem(
+    def _problem(self, x: np.ndarray, goal: np.ndarray, peers: np.ndarray) -> AgentProblem:
+        """This agent's update problem from ``x`` toward ``goal`` among ``peers`` (P, H, 3)."""
+        return AgentProblem(
             x0=x,
             goal=goal,
             obstacles=self.obstacles,
@@ -674,6 +668,10 @@ class AgentNode:
             weights=self.weights,
             peers=peers,
         )
+
+    def _update(self, x: np.ndarray, peers: np.ndarray, rng: np.random.Generator) -> None:
+        prior, beta, goal = self.controls()
+        problem = self._problem(x, goal, peers)
         budget = self.kl_budget_bits
         params = AgentParams(beta=beta, prior=prior, num_samples=self.D, kl_budget_bits=budget)
         for _ in range(self.map.updates_per_round):

@@ -21,14 +21,10 @@ from tqdm import tqdm
 from experiments.common import INFORMED, UNIFORM, Claim, Result, RunConfig, seeds_of
 from experiments.plots import plot_bars, plot_lines
 from experiments.score import Score, baseline_utilities, score_policy
-from experiments.stats import Estimate, compare
+from experiments.stats import compare
 from scenario.files import Scenario, load_scenario
 
 BUDGETS = (0.5, 1.0, 2.0, 4.0)
-
-
-def _est(r: Score) -> Estimate:
-    return Estimate(r.score, r.ci_low, r.ci_high)
 
 
 def _score(s: Scenario, seeds: list[int], bl, row: dict[str, Any], label: str) -> Score:
@@ -58,16 +54,14 @@ def _budget_sweep(name: str, title: str, scenario: str, beta: float, Ds, cfg: Ru
             best[(D, row["prior"])] = (top[0], top[1])
             row["best_budget"] = top[0]
             res.rows.append(row)
-            # The budget matches the hand-set beta if its interval reaches the beta's score.
             label, r = top
             res.claims.append(
                 Claim(
                     f"D = {D}, {row['prior']}: the best budget ({label} bits) scores higher than "
                     f"the paper's beta {beta:g}",
                     "- (the paper sets beta by hand)",
-                    f"{r.score:.2f} [{r.ci_low:.2f}, {r.ci_high:.2f}] vs {fixed.score:.2f} "
-                    f"[{fixed.ci_low:.2f}, {fixed.ci_high:.2f}]",
-                    compare(_est(r), _est(fixed)),
+                    f"{r.estimate:.2f} vs {fixed.estimate:.2f}",
+                    compare(r.estimate, fixed.estimate),
                     kind="ours",
                 )
             )
@@ -129,9 +123,8 @@ def a3_auto(cfg: RunConfig) -> Result:
             Claim(
                 f"{env}: sigma=auto scores higher than the best hand-tuned spread (sigma {top:g})",
                 "- (the paper tunes sigma by hand)",
-                f"auto {auto.score:.2f} [{auto.ci_low:.2f}, {auto.ci_high:.2f}] vs sigma "
-                f"{top:g} {b.score:.2f} [{b.ci_low:.2f}, {b.ci_high:.2f}]",
-                compare(_est(auto), _est(b)),
+                f"auto {auto.estimate:.2f} vs sigma {top:g} {b.estimate:.2f}",
+                compare(auto.estimate, b.estimate),
                 kind="ours",
             )
         )

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from experiments.common import Claim, Result, RunConfig, seeds_of
 from experiments.plots import plot_run
-from experiments.score import fly
+from experiments.score import fly, reached_steps
 from experiments.stats import Estimate, above, bootstrap, compare
 from scenario.files import Scenario, load_scenario
 from scenario.groundtruth import World, evaluate_trajectory
@@ -74,12 +74,6 @@ def through_window(p: np.ndarray) -> bool:
     return bool(WINDOW_Y[0] <= at[1] <= WINDOW_Y[1] and WINDOW_Z[0] <= at[2] <= WINDOW_Z[1])
 
 
-def _arrival_s(s: Scenario, pos: np.ndarray) -> list[float | None]:
-    d = np.linalg.norm(pos - s.goals()[None], axis=-1) <= s.episode.goal_tolerance_m
-    return [float(np.argmax(d[:, i])) * s.limits.dt_s if d[:, i].any() else None
-            for i in range(pos.shape[1])]  # fmt: skip
-
-
 def swap_gap(cfg: RunConfig) -> Result:
     """Two drones swap through a one-drone window: informed cf1 against uniform cf2 (paper §VI)."""
     res = Result(
@@ -96,7 +90,7 @@ def swap_gap(cfg: RunConfig) -> Result:
             pos = _positions("swap-gap", s, sd, mode, None)
             if sd == seeds[0] and mode == "in-process":
                 plot_run(s, pos, res, cfg, "cf1 informed, cf2 uniform")
-            times = _arrival_s(s, pos)
+            times = [None if k < 0 else k * s.limits.dt_s for k in reached_steps(s, pos)]
             res.rows.append(
                 {
                     "mode": mode,
@@ -162,8 +156,7 @@ def passage(cfg: RunConfig) -> Result:
                 pos = _positions("passage", s, sd, mode, D)
                 if sd == 0 and D == Ds[0] and mode == "in-process":
                     plot_run(s, pos, res, cfg, "cf1-cf3 uniform, cf4-cf5 informed")
-                dist = np.linalg.norm(pos - s.goals()[None], axis=-1).min(axis=0)
-                at = dist <= s.episode.goal_tolerance_m
+                at = reached_steps(s, pos) > 0
                 m = evaluate_trajectory(world, pos, s.goals())
                 res.rows.append(
                     {

@@ -134,6 +134,10 @@ class Score:
     J_expert: np.ndarray
     seeds: tuple[int, ...]
 
+    @property
+    def estimate(self) -> Estimate:
+        return Estimate(self.score, self.ci_low, self.ci_high)
+
 
 def normalized(
     J_pi: np.ndarray,
@@ -207,6 +211,17 @@ def optimal_steps(scenario: Scenario) -> np.ndarray:
     return np.maximum(1, np.ceil(reach / step - 1e-9)).astype(int)
 
 
+def reached_steps(scenario: Scenario, positions: np.ndarray) -> np.ndarray:
+    """(N,) the first step of a (T+1, N, 3) trajectory within each agent's goal tolerance, -1
+    if never (a start within tolerance has not reached anything)."""
+    near = (
+        np.linalg.norm(positions - scenario.goals()[None], axis=-1)
+        <= scenario.episode.goal_tolerance_m
+    )
+    near[0] = False
+    return np.where(near.any(axis=0), near.argmax(axis=0), -1)
+
+
 @dataclass(frozen=True)
 class RunOutcome:
     """What one seeded run achieved, per agent scored.
@@ -231,9 +246,7 @@ def outcome(
     """The outcome of an executed (T+1, N, 3) trajectory for ``agents`` (default all)."""
     idx = list(range(len(scenario.agents))) if agents is None else list(agents)
     goals = scenario.goals()
-    near = np.linalg.norm(positions - goals[None], axis=-1) <= scenario.episode.goal_tolerance_m
-    near[0] = False  # a start within tolerance has not "reached" anything
-    reached = np.where(near.any(axis=0), near.argmax(axis=0), -1)
+    reached = reached_steps(scenario, positions)
     t_opt = optimal_steps(scenario)
     m = evaluate_trajectory(World(scenario.obstacles, scenario.drone_radius_m), positions, goals)
     ok = (reached > 0) & (m.collision_steps == 0)
@@ -285,7 +298,7 @@ def measures_of(
         return float(o.reached_step[ok].mean() * dt) if ok.any() else float("nan")
 
     return Measures(
-        score=Estimate(norm.score, norm.ci_low, norm.ci_high),
+        score=norm.estimate,
         arrival=bootstrap(float(o.arrival.mean()) for o in outcomes),
         at_goal=bootstrap(float((o.reached_step > 0).mean()) for o in outcomes),
         time_s=bootstrap(t_of(o) for o in outcomes),
