@@ -73,7 +73,7 @@ def test_setpoints_follow_the_plan_interpolated():
 
 def test_streaming_runs_at_the_configured_rate():
     b, made = flying_bridge(2, setpoint_rate_hz=30.0, takeoff_duration_s=0.01, land_duration_s=0.3)
-    stop = threading.Event()
+    stop, fed = threading.Event(), threading.Event()
 
     def feed():
         while not stop.is_set():
@@ -81,9 +81,12 @@ def test_streaming_runs_at_the_configured_rate():
             for i, name in enumerate(("cf1", "cf2")):
                 b.on_pose(name, np.array([1.0 + i, 1.0, 0.5]), now)
                 b.on_plan(name, np.tile([1.0 + i, 1.0, 0.5], (20, 1)), 0.2, now)
+            fed.set()
             time.sleep(0.02)
 
     threading.Thread(target=feed, daemon=True).start()
+    # The drones have poses before the bridge starts: without one it would (rightly) not fly.
+    assert fed.wait(5.0)
     threading.Timer(1.0, stop.set).start()
     b.run(stop)  # streams until stop, then lands both and steps on until they are down
     streamed = 1.0  # seconds until stop
