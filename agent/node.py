@@ -64,9 +64,8 @@ from bus_schemas.messages import (
 )
 from bus_schemas.process import (
     BadMessages,
-    Receiver,
-    SampleRing,
     WorldMapUnavailableError,
+    direct,
     fetch_world_map,
     liveliness_change,
     plan_from_sample,
@@ -83,7 +82,7 @@ from bus_schemas.supervision import Supervisor
 
 log = logging.getLogger("agent")
 LAND_SPEED_MPS = 0.5  # descent speed of `land` in simulation
-RING_PLANS = 1024  # newest plans kept when the agent falls behind: 16 rounds of 64 peers
+LATENCY_WINDOW_S = 5.0  # the status's peer-plan latency covers the plans of the last 5 s
 
 
 class AgentStartError(RuntimeError):
@@ -146,7 +145,9 @@ class _Inbox:
         self.latest: dict[str, Plan] = {}
         self.by_round: dict[tuple[int, int], dict[str, Plan]] = {}
         self.alive: set[str] = set()
-        self.latency_ms: deque[float] = deque(maxlen=2000)
+        # (arrival [s, monotonic], latency [ms]) of the peer plans received; the status reports
+        # the last LATENCY_WINDOW_S of them, so that it says how fresh plans arrive now.
+        self.latency_ms: deque[tuple[float, float]] = deque(maxlen=4000)
 
     def on_state(self, sample) -> None:
         try:
@@ -168,7 +169,7 @@ class _Inbox:
             self.bad.add("wrong-sender", sender, "a remote plan under this agent's own id")
             return
         if plan.stamp_ns:
-            self.latency_ms.append((time.time_ns() - plan.stamp_ns) / 1e6)
+            self.latency_ms.append((time.monotonic(), (time.time_ns() - plan.stamp_ns) / 1e6))
         with self.cond:
             self.latest[sender] = plan  # the newest to arrive: a restarted peer counts from 0
             self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
@@ -282,14 +283,14 @@ class Neighbourhood:
     Plans are published in the coarse cell of their drone's position (`keys.cell_of`, cells as
     wide as `reach_m`); this agent subscribes to its own cell and the eight around it, which hold
     every drone within reach, and moves them as it flies. The router filters the rest: far plans
-    never reach the process. The callbacks only queue a sample (the newest ``RING_PLANS`` are
-    kept); one thread decodes.
+    never reach the process. Each plan is decoded on arrival, on Zenoh's network thread
+    (`direct`): no queue, no thread hand-off, so a plan is as fresh as the bus delivered it.
     """
 
     def __init__(self, session, handle, size_m: float) -> None:
         self.session, self.size_m = session, size_m
         self.cells: dict[str, object] = {}
-        self.receiver = SampleRing(handle, log, "plans", RING_PLANS)
+        self.handler = direct(handle, log, "plans")
 
     def move_to(self, x: float, y: float) -> None:
         import zenoh
@@ -301,7 +302,7 @@ class Neighbourhood:
             self.cells.pop(c).undeclare()
         for c in want - set(self.cells):
             self.cells[c] = self.session.declare_subscriber(
-                keys.plans_in(c), self.receiver.push, allowed_origin=zenoh.Locality.REMOTE
+                keys.plans_in(c), self.handler, allowed_origin=zenoh.Locality.REMOTE
             )
 
 
@@ -438,24 +439,22 @@ class AgentNode:
         import zenoh
 
         s = self.session
-        # Rings drop the oldest samples when the planner falls behind (bus_schemas.process).
-        states = s.declare_subscriber(keys.WORLD_STATE, zenoh.handlers.RingChannel(16))
-        self.receivers = [Receiver(states, self.inbox.on_state, log, "states")]
+        # Every message is decoded and stored as it arrives, on Zenoh's network thread: the
+        # inbox keeps the newest state and plans, so nothing queues (`direct`).
+        s.declare_subscriber(keys.WORLD_STATE, direct(self.inbox.on_state, log, "states"))
         if self.map.clock == "lockstep":  # every plan of every round: the exact, Jacobi order
-            plans = s.declare_subscriber(
+            s.declare_subscriber(
                 keys.ALL_PLANS,
-                zenoh.handlers.RingChannel(RING_PLANS),
+                direct(self.inbox.on_plan, log, "plans"),
                 allowed_origin=zenoh.Locality.REMOTE,  # our own need not come back to us
             )
-            self.receivers.append(Receiver(plans, self.inbox.on_plan, log, "plans"))
         else:  # only the plans of drones that can reach this one (`Neighbourhood`)
             self.neighbourhood = Neighbourhood(s, self.inbox.on_plan, self.reach_m)
             start = next(a.start for a in self.map.agents if a.id == self.id)
             self.neighbourhood.move_to(start[0], start[1])
-            self.receivers.append(self.neighbourhood.receiver)
-        for r in self.receivers:
-            r.start()
-        s.liveliness().declare_subscriber(keys.ALL_ALIVE, self.inbox.on_alive, history=True)
+        s.liveliness().declare_subscriber(
+            keys.ALL_ALIVE, direct(self.inbox.on_alive, log, "alive"), history=True
+        )
         self._plan_pubs: dict[str | None, object] = {}
         self.plan_pub_for(None if self.map.clock == "lockstep" else self._cell())
         self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
@@ -552,11 +551,8 @@ class AgentNode:
             if len(recent) > 1 and recent[-1] > recent[0]
             else 0.0
         )
-        lat = (
-            np.percentile(np.array(self.inbox.latency_ms), [50, 99])
-            if self.inbox.latency_ms
-            else None
-        )
+        recent_lat = [ms for t, ms in list(self.inbox.latency_ms) if now - t <= LATENCY_WINDOW_S]
+        lat = np.percentile(np.array(recent_lat), [50, 99]) if recent_lat else None
         prior, beta, goal = self.controls()
         with self.inbox.cond:
             alive = set(self.inbox.alive)
@@ -838,10 +834,6 @@ def run_agent(cfg: NodeConfig, stop: threading.Event) -> None:
             node.run(stop)
         finally:
             supervisor.close()
-    # The session is closed: the receivers' recv() ends; join them before the interpreter
-    # exits, which would otherwise tear them down inside Zenoh and abort the process.
-    for r in node.receivers if node is not None else []:
-        r.join(timeout=2.0)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -939,9 +931,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         cfg = config_from_args(args)
-        # Zenoh's callbacks need the GIL to decode peer plans; a short switch interval lets them
-        # in between the planner's steps (the kernels themselves release the GIL).
-        sys.setswitchinterval(0.0001)
         with stop_on_signals() as stop:
             run_agent(cfg, stop)
     except (AgentStartError, LimitError, BusConfigError, InvalidAgentIdError) as e:

@@ -14,12 +14,14 @@ Size caps (`bus_schemas.limits`): `MAX_MESSAGE_BYTES` per message, `MAX_HORIZON`
 from __future__ import annotations
 
 import math
+import re
+import sys
 from typing import Annotated, Any, Literal
 
 import msgspec
 import numpy as np
 
-from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
+from bus_schemas.ids import AGENT_ID_PATTERN, InvalidAgentIdError, validate_agent_id
 from bus_schemas.limits import (
     MAX_AGENTS,
     MAX_HORIZON,
@@ -45,7 +47,13 @@ class SchemaError(ValueError):
 
 
 Text = Annotated[str, msgspec.Meta(max_length=MAX_TEXT)]
-Vec3 = tuple[float, float, float]
+# Every float on the wire is finite: msgspec refuses NaN and inf against these bounds while it
+# decodes (NaN fails every comparison), so no Python walk over the message is needed.
+_FMAX = sys.float_info.max
+Finite = Annotated[float, msgspec.Meta(ge=-_FMAX, le=_FMAX)]
+Vec3 = tuple[Finite, Finite, Finite]
+# An agent id (`bus_schemas.ids`), checked by msgspec's own pattern match as it decodes.
+AgentId = Annotated[str, msgspec.Meta(pattern=AGENT_ID_PATTERN.removesuffix("$") + r"\Z")]
 
 
 class Array(msgspec.Struct, forbid_unknown_fields=True):
@@ -89,14 +97,14 @@ class _Msg(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 class AgentEntry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """One drone of the world map: its id, start and goal [m], and the scenario's planner view."""
 
-    id: Text
+    id: AgentId
     start: Vec3
     goal: Vec3
-    beta: float
+    beta: Finite
     prior: Text
     num_samples: int
     group: Text | None = None
-    kl_budget_bits: float | None = None
+    kl_budget_bits: Finite | None = None
 
 
 class WorldMap(_Msg, kw_only=True):
@@ -111,27 +119,27 @@ class WorldMap(_Msg, kw_only=True):
     """
 
     scenario: Text
-    bounds: tuple[float, float, float, float, float, float]
+    bounds: tuple[Finite, Finite, Finite, Finite, Finite, Finite]
     spheres: Annotated[
-        list[tuple[float, float, float, float]], msgspec.Meta(max_length=MAX_OBSTACLES)
+        list[tuple[Finite, Finite, Finite, Finite]], msgspec.Meta(max_length=MAX_OBSTACLES)
     ]
     boxes: Annotated[
-        list[tuple[float, float, float, float, float, float]],
+        list[tuple[Finite, Finite, Finite, Finite, Finite, Finite]],
         msgspec.Meta(max_length=MAX_OBSTACLES),
     ]
-    drone_radius_m: float
-    dt_s: float
+    drone_radius_m: Finite
+    dt_s: Finite
     horizon_steps: Annotated[int, msgspec.Meta(ge=1, le=MAX_HORIZON)]
-    speed_min_mps: float
-    speed_max_mps: float
-    goal_weight: float
-    collision_weight: float
-    safety_radius_m: float
-    separation_m: float
+    speed_min_mps: Finite
+    speed_max_mps: Finite
+    goal_weight: Finite
+    collision_weight: Finite
+    safety_radius_m: Finite
+    separation_m: Finite
     steps: int
     ibr_rounds: int
     updates_per_round: int
-    goal_tolerance_m: float
+    goal_tolerance_m: Finite
     clock: Literal["free", "lockstep"]
     seed: Annotated[int, msgspec.Meta(ge=0)] = 0
     plan_fresh_ticks: Annotated[int, msgspec.Meta(ge=0, le=MAX_HORIZON)] = 3
@@ -141,7 +149,7 @@ class WorldMap(_Msg, kw_only=True):
 class DroneState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """One drone in a world state: position and velocity [m, m/s], flags."""
 
-    id: Text
+    id: AgentId
     position: Vec3
     velocity: Vec3
     collided: bool = False
@@ -163,7 +171,7 @@ class WorldState(_Msg, kw_only=True):
     tick: Annotated[int, msgspec.Meta(ge=0)]
     epoch: Annotated[int, msgspec.Meta(ge=0)] = 0
     seq: Annotated[int, msgspec.Meta(ge=0)] = 0
-    t_s: float
+    t_s: Finite
     stamp_ns: int
     clock: Literal["free", "lockstep"]
     mode: Literal["sim", "mocap"] = "sim"
@@ -189,47 +197,48 @@ class Plan(_Msg, kw_only=True):
             world state that gave ``origin`` (a Crazyflie bridge times its setpoints by it).
     """
 
-    agent_id: Text
+    agent_id: AgentId
     seq: Annotated[int, msgspec.Meta(ge=0)]
     tick: Annotated[int, msgspec.Meta(ge=0)]
-    dt_s: float
+    dt_s: Finite
     actions: Array
     positions: Array
-    beta: float
+    beta: Finite
     prior_id: Text
     ibr_round: Annotated[int, msgspec.Meta(ge=0, le=10_000)]
-    ess: float = 0.0
-    kl_bits: float = 0.0
+    ess: Finite = 0.0
+    kl_bits: Finite = 0.0
     stamp_ns: int = 0
     origin: Vec3 | None = None
     state_stamp_ns: int = 0
     goal: Vec3 | None = None
-    kl_budget_bits: float | None = None
+    kl_budget_bits: Finite | None = None
 
 
 class AgentStatus(_Msg, kw_only=True):
     """An agent's periodic status."""
 
-    agent_id: Text
+    agent_id: AgentId
     seq: int
     stamp_ns: int
     state: Literal["warming up", "waiting", "planning", "paused", "landing", "stopped"]
-    beta: float
+    beta: Finite
     prior_id: Text
     prior_kind: Text
-    prior_spread_mps: float | None = None
+    prior_spread_mps: Finite | None = None
     model_sha256: Text | None = None
     goal: Vec3
     position: Vec3 | None = None
     tick: int = -1
     plan_seq: int = -1
-    plan_rate_hz: float = 0.0  # updates per second, published or not
-    plan_rate_cap_hz: float = 0.0  # the rate it allows itself, from the CPU it gets
-    ess: float = 0.0
-    kl_budget_bits: float | None = None  # the budget in force (None: the fixed beta)
-    kl_bits: float = 0.0  # spent by the last update
-    peer_latency_p50_ms: float | None = None
-    peer_latency_p99_ms: float | None = None
+    plan_rate_hz: Finite = 0.0  # updates per second, published or not
+    plan_rate_cap_hz: Finite = 0.0  # the rate it allows itself, from the CPU it gets
+    ess: Finite = 0.0
+    kl_budget_bits: Finite | None = None  # the budget in force (None: the fixed beta)
+    kl_bits: Finite = 0.0  # spent by the last update
+    # over the peer plans received in the last 5 s (None: none heard meanwhile)
+    peer_latency_p50_ms: Finite | None = None
+    peer_latency_p99_ms: Finite | None = None
     peers_alive: Annotated[list[Text], msgspec.Meta(max_length=MAX_AGENTS)] = []
     bad_messages: dict[Text, int] = {}
 
@@ -243,8 +252,8 @@ class DroneTelemetry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     phase: Text
     action: Text
     reason: Text = ""
-    battery_v: float | None = None
-    link_rssi: float | None = None
+    battery_v: Finite | None = None
+    link_rssi: Finite | None = None
     supervisor: int | None = None
     rejected_poses: int = 0  # implausible motion-capture poses ignored (`bus_schemas.poses`)
 
@@ -283,8 +292,8 @@ class Command(_Msg, kw_only=True):
     prior: Text | None = None
     model: Annotated[bytes, msgspec.Meta(max_length=MAX_MODEL_BYTES)] | None = None
     model_sha256: Text | None = None
-    beta: float | None = None
-    budget_bits: float | None = None
+    beta: Finite | None = None
+    budget_bits: Finite | None = None
     goal: Vec3 | None = None
 
 
@@ -292,7 +301,7 @@ class CommandAck(_Msg, kw_only=True):
     """The reply to a `Command`: whether it was applied, and why not if not."""
 
     cmd_id: int
-    agent_id: Text
+    agent_id: AgentId
     ok: bool
     message: Text = ""
     prior_id: Text | None = None
@@ -313,26 +322,10 @@ def encode(msg: _Msg) -> bytes:
     return _encoder.encode(msg)
 
 
-def _floats_finite(obj: Any, path: str) -> str | None:
-    if isinstance(obj, float):
-        return None if math.isfinite(obj) else path
-    if isinstance(obj, tuple | list):
-        for i, x in enumerate(obj):
-            bad = _floats_finite(x, f"{path}[{i}]")
-            if bad:
-                return bad
-    return None
-
-
 def _check(msg: _Msg, horizon: int | None) -> None:
-    """Checks beyond the struct types: finiteness, ids, array shapes."""
-    for name in msg.__struct_fields__:  # a tuple on the class (structs.fields() re-reads types)
-        value = getattr(msg, name)
-        bad = _floats_finite(value, name)
-        if bad:
-            raise ValueError(f"{bad} is not finite ({value!r})")
+    """Checks beyond what msgspec checks as it decodes (types, bounds, finite floats, ids):
+    array shapes and values, a command's target."""
     if isinstance(msg, Plan):
-        validate_agent_id(msg.agent_id)
         if horizon is not None and msg.actions.shape != [horizon, 3]:
             raise ValueError(
                 f"actions has shape {tuple(msg.actions.shape)}, expected ({horizon}, 3) "
@@ -345,27 +338,37 @@ def _check(msg: _Msg, horizon: int | None) -> None:
         msg.positions.to_numpy("positions", (H, 3))
         if not msg.dt_s > 0:
             raise ValueError(f"dt_s must be > 0, got {msg.dt_s}")
-    elif isinstance(msg, WorldState):
-        for d in msg.drones:
-            validate_agent_id(d.id)
-            for name in ("position", "velocity"):
-                bad = _floats_finite(getattr(d, name), f"drones[{d.id}].{name}")
-                if bad:
-                    raise ValueError(f"{bad} is not finite")
-    elif isinstance(msg, WorldMap):
-        for a in msg.agents:
-            validate_agent_id(a.id)
-            for name in ("start", "goal"):
-                if _floats_finite(getattr(a, name), name):
-                    raise ValueError(f"agents[{a.id}].{name} is not finite")
-        for group, items in (("spheres", msg.spheres), ("boxes", msg.boxes)):
-            bad = _floats_finite(list(items), group)
-            if bad:
-                raise ValueError(f"{bad} is not finite")
-    elif isinstance(msg, AgentStatus | CommandAck):
-        validate_agent_id(msg.agent_id)
     elif isinstance(msg, Command) and msg.target != "*":
         validate_agent_id(msg.target)
+
+
+_NOT_FINITE = (f"Expected `float` >= {-_FMAX!r}", f"Expected `float` <= {_FMAX!r}")
+
+
+def _at(data: bytes, path: str) -> Any:
+    """The value at msgspec's error path (``drones[0].id``) in ``data`` decoded untyped."""
+    obj: Any = _version_decoder.decode(data)
+    for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", path):
+        obj = obj[int(index)] if index else obj[name]
+    return obj
+
+
+def _explained(text: str, data: bytes, where: str, key: str) -> SchemaError:
+    """A SchemaError for msgspec's validation ``text``, in this module's words where the check
+    is one of ours (a finite float, an agent id)."""
+    field = text.rsplit(" - at `$.", 1)[-1].rstrip("`") if " - at `$." in text else ""
+    if text.startswith(_NOT_FINITE):
+        return SchemaError(
+            f"{where}: {field} is not finite", key=key, field=field, kind="non-finite"
+        )
+    if text.startswith("Expected `str` matching regex"):
+        try:
+            validate_agent_id(_at(data, field))
+        except InvalidAgentIdError as e:
+            return SchemaError(f"{where}: {e}", key=key, field=field, kind="bad-id")
+        except (LookupError, TypeError, msgspec.DecodeError):
+            pass
+    return SchemaError(f"{where}: {text}", key=key, field=field, kind="invalid")
 
 
 def decode(
@@ -406,8 +409,7 @@ def decode(
                 field="v",
                 kind="version",
             ) from None
-        field = text.rsplit(" - at `$.", 1)[-1].rstrip("`") if " - at `$." in text else ""
-        raise SchemaError(f"{where}: {text}", key=key, field=field, kind="invalid") from None
+        raise _explained(text, data, where, key) from None
     except (msgspec.DecodeError, RecursionError, ValueError, TypeError, OverflowError) as e:
         raise SchemaError(
             f"{where}: not a msgpack {name} ({type(e).__name__}: {e})"[:400],

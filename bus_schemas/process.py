@@ -7,7 +7,7 @@ import logging
 import signal
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
@@ -94,47 +94,24 @@ class Receiver(threading.Thread):
                 self._log.exception("%s: handler failed; the message is dropped", self.name)
 
 
-class SampleRing(threading.Thread):
-    """A bounded queue of samples that Zenoh callbacks ``push`` into (the newest ``size``
-    kept: a receiver that falls behind drops the oldest), drained by this thread through
-    ``handle``; for subscriptions that come and go (a `RingChannel` belongs to one subscriber).
-    The thread ends at `close` or when the process's session closes (`join` it then)."""
+def direct(handle, log: logging.Logger, name: str):
+    """A Zenoh callback handler that runs ``handle`` on Zenoh's own network thread.
 
-    def __init__(self, handle, log: logging.Logger, name: str, size: int) -> None:
-        super().__init__(name=name, daemon=True)
-        self._handle, self._log = handle, log
-        self._q: deque = deque(maxlen=size)
-        self._cond = threading.Condition()
-        self._closed = False
+    zenoh-python otherwise hands every sample of a Python callback to a thread of its own per
+    subscriber, one more thread wake-up per message: on a machine running fifty agents each
+    wake-up waits for a core, and the sample with it. Only for handlers that are quick (decode
+    one message, store it under a lock): anything slower holds up the session's network thread.
+    An exception in ``handle`` is logged and the next sample is handled as usual.
+    """
+    import zenoh
 
-    def push(self, sample) -> None:
-        with self._cond:
-            self._q.append(sample)
-            self._cond.notify()
+    def guarded(sample) -> None:
+        try:
+            handle(sample)
+        except Exception:
+            log.exception("%s: handler failed; the message is dropped", name)
 
-    def close(self) -> None:
-        with self._cond:
-            self._closed = True
-            self._cond.notify()
-
-    def join(self, timeout: float | None = None) -> None:
-        self.close()
-        super().join(timeout)
-
-    def run(self) -> None:
-        while True:
-            with self._cond:
-                while not self._q and not self._closed:
-                    self._cond.wait(0.5)
-                if self._closed:
-                    return
-                batch = list(self._q)
-                self._q.clear()
-            for sample in batch:
-                try:
-                    self._handle(sample)
-                except Exception:
-                    self._log.exception("%s: handler failed; the message is dropped", self.name)
+    return zenoh.handlers.Callback(guarded, indirect=False)
 
 
 def plan_from_sample(sample, horizon: int, bad: BadMessages):

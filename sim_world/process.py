@@ -697,7 +697,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         if cfg.record is not None and not cfg.record.parent.is_dir():
             raise ScenarioError(f"--record: folder {str(cfg.record.parent)!r} does not exist")
-        sys.setswitchinterval(0.0001)  # as in the agent: let Zenoh's callbacks in promptly
         with stop_on_signals() as stop:
             record = run_world(cfg, scenario, stop)
     except (ScenarioError, BusConfigError, MocapError) as e:

@@ -259,3 +259,57 @@ def test_keys_are_built_in_one_place_and_ids_validated():
     ):
         with pytest.raises(InvalidAgentIdError):
             keys.agent_of(key)
+
+
+def _floats(t, path="$"):
+    """Every float type in the message type ``t`` (msgspec.inspect), with its path."""
+    from msgspec import inspect as mi
+
+    info = mi.type_info(t) if not isinstance(t, mi.Type) else t
+    if isinstance(info, mi.FloatType):
+        yield path, info
+    elif isinstance(info, mi.StructType):
+        for f in info.fields:
+            yield from _floats(f.type, f"{path}.{f.name}")
+    elif isinstance(info, mi.UnionType):
+        for u in info.types:
+            yield from _floats(u, path)
+    elif isinstance(info, mi.ListType | mi.VarTupleType):
+        yield from _floats(info.item_type, f"{path}[]")
+    elif isinstance(info, mi.TupleType):
+        for i, u in enumerate(info.item_types):
+            yield from _floats(u, f"{path}[{i}]")
+    elif isinstance(info, mi.DictType):
+        yield from _floats(info.value_type, f"{path}{{}}")
+
+
+@pytest.mark.parametrize("msg_type", [WorldMap, WorldState, Plan, AgentStatus, Command,
+                                      DeployStatus])  # fmt: skip
+def test_every_float_on_the_wire_is_checked_finite_by_msgspec(msg_type):
+    """Finiteness is checked by msgspec as it decodes (no Python walk): every float field of
+    every message carries the bounds that refuse NaN and inf."""
+    floats = list(_floats(msg_type))
+    assert floats, msg_type
+    unbounded = [p for p, f in floats if f.ge is None or f.le is None]
+    assert not unbounded, f"floats without the finite bounds: {unbounded}"
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf")])
+def test_a_non_finite_float_deep_in_a_world_state_is_refused_by_name(value):
+    st = msgspec.msgpack.decode(encode(EXAMPLES[1]))
+    st["drones"][-1]["velocity"] = [0.0, 0.0, value]
+    n = len(st["drones"]) - 1
+    with pytest.raises(SchemaError) as info:
+        decode(msgspec.msgpack.encode(st), WorldState, key=keys.WORLD_STATE)
+    assert info.value.kind == "non-finite"
+    assert f"drones[{n}].velocity[2] is not finite" in str(info.value)
+
+
+@pytest.mark.parametrize("bad", ["x y", "1cf", "cf1\n", "", "a" * 33])
+def test_a_bad_drone_id_in_a_world_state_is_refused_as_an_id(bad):
+    st = msgspec.msgpack.decode(encode(EXAMPLES[1]))
+    st["drones"][0]["id"] = bad
+    with pytest.raises(SchemaError) as info:
+        decode(msgspec.msgpack.encode(st), WorldState, key=keys.WORLD_STATE)
+    assert info.value.kind == "bad-id", info.value
+    assert f"agent id {bad!r} is invalid" in str(info.value)
