@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import sys
 import tempfile
 import threading
@@ -370,7 +369,7 @@ class AgentNode:
         self.rate = PlanningRate(cfg.max_rate_hz, 1.0 / world.dt_s)
         self.position: np.ndarray | None = None
         self.state_stamp_ns = 0  # wall-clock stamp of the state the plans start from
-        self._positions_cache: tuple[WorldState, dict[str, np.ndarray]] | None = None
+        self._positions_cache: tuple | None = None  # (state, positions by id, ids, (N, 3))
         self._decoded: dict[str, tuple[Plan, np.ndarray]] = {}
         self.tick = -1
         self.state_name = "waiting"
@@ -589,8 +588,18 @@ class AgentNode:
         if cached is not None and cached[0] is st:
             return cached[1]
         pos = {d.id: np.array(d.position, dtype=np.float64) for d in st.drones}
-        self._positions_cache = (st, pos)
+        ids = list(pos)
+        self._positions_cache = (st, pos, ids, np.array([pos[i] for i in ids]).reshape(-1, 3))
         return pos
+
+    def _in_reach(self) -> list[str]:
+        """The peers that can reach this drone within the horizon (`reach_m`) by the positions
+        of the world state `_positions_of` converted last, in map order; a peer the state does
+        not hold counts."""
+        _, st_pos, ids, P = self._positions_cache
+        near = np.flatnonzero(np.linalg.norm(P - self.position, axis=1) <= self.reach_m)
+        close = {ids[i] for i in near}
+        return [p for p in self.peers if p in close or p not in st_pos]
 
     def _decoded_positions(self, peer: str, plan: Plan) -> np.ndarray:
         """A peer's predicted positions, decoded once per plan received (the free clock
@@ -603,23 +612,22 @@ class AgentNode:
         return pos
 
     def _peer_array(
-        self, st_pos: dict[str, np.ndarray], plans: dict[str, Plan], tick: int, alive: set[str]
+        self, st_pos: dict[str, np.ndarray], plan_of, tick: int, alive: set[str]
     ) -> np.ndarray:
         """(P, H, 3) predictions in map order: fresh plans shifted by age, else a fixed obstacle.
 
-        In the free clock only the peers that can reach this drone within the horizon count
-        (`reach_m`, by the world state's positions): a peer farther away adds no cost to any
-        sample, and leaving it out saves the kernel the work.
+        ``plan_of(peer)``: the peer's plan to use, or None. In the free clock only the peers
+        that can reach this drone within the horizon count (`_in_reach`): a peer farther away
+        adds no cost to any sample, and leaving it out saves the kernel the work.
         """
         peers = self.peers
         if self.map.clock == "free" and self.position is not None:
-            far, here = self.reach_m, self.position
-            peers = [p for p in peers if p not in st_pos or math.dist(st_pos[p], here) <= far]
+            peers = self._in_reach()
         out = np.empty((len(peers), self.H, 3))
         for j, peer in enumerate(peers):
-            p = plans.get(peer)
+            p = plan_of(peer) if peer in alive else None
             age = tick - p.tick if p is not None else -1
-            if p is not None and peer in alive and 0 <= age <= self.fresh_ticks:
+            if p is not None and 0 <= age <= self.fresh_ticks:
                 out[j] = plan_at_age(self._decoded_positions(peer, p), age)
             else:
                 out[j] = st_pos.get(peer, np.full(3, 1e6))
@@ -753,7 +761,7 @@ class AgentNode:
                 t_start, cpu_start = time.monotonic(), time.thread_time()
                 with self.inbox.cond:
                     plans, alive = dict(self.inbox.latest), set(self.inbox.alive)
-                self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
+                self._update(x, self._peer_array(st_pos, plans.get, t, alive), rng)
                 ibr_round += 1
                 actions, positions = self._plan(x)
                 # Peers need a plan per world step, not per update: publish the first plan of
@@ -796,7 +804,7 @@ class AgentNode:
                 alive = set(self.inbox.alive)
             if stop.is_set():
                 return
-            self._update(x, self._peer_array(st_pos, got, t, alive), rng)
+            self._update(x, self._peer_array(st_pos, got.get, t, alive), rng)
             actions, positions = self._plan(x)
             self.publish_plan(t, r, actions, positions)
 

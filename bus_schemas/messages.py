@@ -70,24 +70,33 @@ class Array(msgspec.Struct, forbid_unknown_fields=True):
         a = np.ascontiguousarray(a, dtype="<f8")
         return cls(dtype="<f8", shape=list(a.shape), data=a.tobytes())
 
-    def to_numpy(self, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
-        """The array, checked: ``shape`` may hold None for a free axis. Raises ValueError."""
+    def check(self, name: str, shape: tuple[int | None, ...]) -> None:
+        """Check the array without converting it: ``shape`` (None for a free axis), the byte
+        count, finite values. Raises ValueError."""
         if len(self.shape) != len(shape) or any(
             want is not None and got != want for got, want in zip(self.shape, shape, strict=True)
         ):
             want = tuple("N" if s is None else s for s in shape)
             raise ValueError(f"{name} has shape {tuple(self.shape)}, expected {want}")
-        dt = np.dtype(_DTYPES[self.dtype])
+        itemsize = 8 if self.dtype == "<f8" else 4
         n = math.prod(self.shape)
-        if len(self.data) != n * dt.itemsize:
+        if len(self.data) != n * itemsize:
             raise ValueError(
-                f"{name} holds {len(self.data)} bytes, expected {n * dt.itemsize} "
+                f"{name} holds {len(self.data)} bytes, expected {n * itemsize} "
                 f"for shape {tuple(self.shape)}"
             )
-        a = np.frombuffer(self.data, dtype=dt).reshape(self.shape).astype(np.float64)
-        if not np.isfinite(a).all():
+        values = memoryview(self.data).cast("d" if itemsize == 8 else "f")
+        # A sum is finite only if every term is (NaN and inf propagate); a non-finite sum may
+        # also be an overflow of finite values, which the exact check tells apart.
+        if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
             raise ValueError(f"{name} holds non-finite values (NaN or inf)")
-        return a
+
+    def to_numpy(self, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        """The array as float64, checked (`check`). Raises ValueError."""
+        self.check(name, shape)
+        return np.frombuffer(self.data, dtype=_DTYPES[self.dtype]).reshape(self.shape).astype(
+            np.float64
+        )
 
 
 class _Msg(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -331,11 +340,11 @@ def _check(msg: _Msg, horizon: int | None) -> None:
                 f"actions has shape {tuple(msg.actions.shape)}, expected ({horizon}, 3) "
                 f"for horizon {horizon}"
             )
-        acts = msg.actions.to_numpy("actions", (None, 3))
-        H = acts.shape[0]
+        msg.actions.check("actions", (None, 3))
+        H = msg.actions.shape[0]
         if not 1 <= H <= MAX_HORIZON:
             raise ValueError(f"actions has {H} steps, expected 1..{MAX_HORIZON}")
-        msg.positions.to_numpy("positions", (H, 3))
+        msg.positions.check("positions", (H, 3))
         if not msg.dt_s > 0:
             raise ValueError(f"dt_s must be > 0, got {msg.dt_s}")
     elif isinstance(msg, Command) and msg.target != "*":
