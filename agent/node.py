@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import tempfile
 import threading
@@ -147,6 +148,13 @@ class _Inbox:
         # (arrival [s, monotonic], latency [ms]) of the peer plans received; the status reports
         # the last LATENCY_WINDOW_S of them, so that it says how fresh plans arrive now.
         self.latency_ms: deque[tuple[float, float]] = deque(maxlen=4000)
+        self.latest_ms = 0.0  # the largest queueing delay since `take_latest_ms` [ms]
+        self._base_ms: dict[str, float] = {}
+
+    def take_latest_ms(self) -> float:
+        """The largest queueing delay of a peer plan since the last call [ms] (0 if none)."""
+        ms, self.latest_ms = self.latest_ms, 0.0
+        return ms
 
     def on_state(self, sample) -> None:
         try:
@@ -168,7 +176,14 @@ class _Inbox:
             self.bad.add("wrong-sender", sender, "a remote plan under this agent's own id")
             return
         if plan.stamp_ns:
-            self.latency_ms.append((time.monotonic(), (time.time_ns() - plan.stamp_ns) / 1e6))
+            ms = (time.time_ns() - plan.stamp_ns) / 1e6
+            self.latency_ms.append((time.monotonic(), ms))
+            # Queueing delay, as LEDBAT measures it: the latency above the least seen from this
+            # sender (which creeps up by a microsecond a plan, to follow clock drift), so a
+            # constant clock offset between two hosts does not read as congestion.
+            base = min(ms, self._base_ms.get(sender, ms) + 0.001)
+            self._base_ms[sender] = base
+            self.latest_ms = max(self.latest_ms, ms - base)
         with self.cond:
             self.latest[sender] = plan  # the newest to arrive: a restarted peer counts from 0
             self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
@@ -306,22 +321,32 @@ class Neighbourhood:
 
 
 class PlanningRate:
-    """The planning rate, adapted to the CPU the agent gets: after each update, the wall time it
-    took against the CPU time this thread spent. When the ratio says the agent waited for a core
-    (many agents on few cores), the rate drops by a fifth; when it had the core, it climbs back
-    toward ``max_hz``. It never falls below ``min_hz`` (a plan per world step)."""
+    """The planning rate, adapted to the CPU the agent gets and to how fresh its inputs arrive.
+
+    After each update it looks at two things: the wall time the update took against the CPU
+    time this thread spent (over 3 times: the agent waited for a core most of the time), and the
+    queueing delay of the peers' plans received since the update before (how much longer than
+    the quickest a plan took from its publisher's put to this process: it waited in some queue
+    or for some core on the way). Either
+    sign of congestion cuts the rate by a fifth; with both clear it climbs back by half a hertz
+    per update (additive increase, multiplicative decrease: every agent on a machine backs off
+    together and they share what is left). It stays within [``min_hz``, ``max_hz``], ``min_hz``
+    a plan per world step.
+    """
+
+    LATE_MS = 20.0  # a peer plan queued longer than this says the machine is over-subscribed
 
     def __init__(self, max_hz: float, min_hz: float) -> None:
         self.max_hz = max_hz if max_hz > 0 else 1000.0
         self.min_hz = min(min_hz, self.max_hz)
         self.hz = self.max_hz
 
-    def observe(self, wall_s: float, cpu_s: float) -> None:
+    def observe(self, wall_s: float, cpu_s: float, late_ms: float = 0.0) -> None:
         starved = wall_s / max(cpu_s, 1e-6)
-        if starved > 2.0:
+        if starved > 3.0 or late_ms > self.LATE_MS:
             self.hz = max(self.min_hz, self.hz * 0.8)
-        elif starved < 1.3:
-            self.hz = min(self.max_hz, self.hz * 1.05 + 0.5)
+        elif starved < 1.3 and late_ms < self.LATE_MS / 2:
+            self.hz = min(self.max_hz, self.hz + 0.5)
 
 
 class AgentNode:
@@ -772,7 +797,11 @@ class AgentNode:
                     published_tick, last_pub = t, time.monotonic()
                 else:
                     self.updated.append(time.monotonic())
-                self.rate.observe(time.monotonic() - t_start, time.thread_time() - cpu_start)
+                self.rate.observe(
+                    time.monotonic() - t_start,
+                    time.thread_time() - cpu_start,
+                    self.inbox.take_latest_ms(),
+                )
                 stop.wait(max(0.0, 1.0 / self.rate.hz - (time.monotonic() - t_start)))
             if time.monotonic() - last_status >= self.cfg.status_period_s:
                 self.publish_status()
@@ -930,9 +959,20 @@ def config_from_args(args: argparse.Namespace) -> NodeConfig:
     )
 
 
+# One thread for all of Zenoh's work in an agent (its default is a runtime each for the network,
+# transmission, reception and the application, some with two workers): a drone's planner hears
+# a few messages per world step, and on a machine running fifty agents every thread is one more
+# to wake per message. Set before the first session opens; a ZENOH_RUNTIME of the user's wins.
+AGENT_ZENOH_RUNTIME = (
+    "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
+    "acc: (handover: app), net: (handover: app))"
+)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `agent` console script."""
     args = _parser().parse_args(argv)
+    os.environ.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format=f"%(asctime)s agent {args.id} %(levelname)s %(message)s",

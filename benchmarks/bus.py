@@ -247,8 +247,8 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                     if len(statuses) == n and all(s.plan_seq > 5 for s in statuses.values()):
                         break
                 time.sleep(0.1)
-            with lock:
-                start = {a: s.plan_seq for a, s in statuses.items()}
+            with lock:  # each agent's plan count and the stamp of the status that said it
+                start = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.items()}
             agent_pids = [p.pid for p in procs[1:]]
             cpu0, _ = _proc_sample(agent_pids)
             t0 = time.monotonic()
@@ -269,7 +269,13 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         logs = [tmp / f"world{n}.log", *sorted(tmp.glob(f"cf*-{n}.log"))[:2]]
         said = "\n".join(f"--- {p.name}\n{p.read_text()[-800:]}" for p in logs)
         raise SystemExit(f"{n} agents: only {len(snap)} reported a status\n{said}")
-    rates = [(snap[a].plan_seq - start.get(a, 0)) / elapsed for a in snap]
+    # Rates between two statuses of each agent, timed by the statuses' own stamps (a status
+    # comes every 0.5 s: timing the counts by the window would be off by up to that much).
+    rates = [
+        (snap[a].plan_seq - start[a][0]) / ((snap[a].stamp_ns - start[a][1]) / 1e9)
+        for a in snap
+        if a in start and snap[a].stamp_ns > start[a][1]
+    ]
     updates = [s.plan_rate_hz for s in snap.values()]
     p50 = [s.peer_latency_p50_ms for s in snap.values() if s.peer_latency_p50_ms is not None]
     p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms is not None]
@@ -279,6 +285,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         "seconds": round(elapsed, 1),
         "plans_per_s_min": round(min(rates), 1),
         "plans_per_s_median": round(float(np.median(rates)), 1),
+        "updates_per_s_min": round(min(updates), 1),
         "updates_per_s_median": round(float(np.median(updates)), 1),
         "cpu_per_agent_pct": round(100 * (cpu1 - cpu0) / elapsed / max(n, 1), 1),
         "rss_mb_per_agent": round(rss, 1),
