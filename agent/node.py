@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 import tempfile
 import threading
@@ -65,8 +64,8 @@ from bus_schemas.messages import (
 from bus_schemas.process import (
     BadMessages,
     WorldMapUnavailableError,
-    direct,
     fetch_world_map,
+    guarded,
     liveliness_change,
     plan_from_sample,
     stop_on_signals,
@@ -297,14 +296,15 @@ class Neighbourhood:
     Plans are published in the coarse cell of their drone's position (`keys.cell_of`, cells as
     wide as `reach_m`); this agent subscribes to its own cell and the eight around it, which hold
     every drone within reach, and moves them as it flies. The router filters the rest: far plans
-    never reach the process. Each plan is decoded on arrival, on Zenoh's network thread
-    (`direct`): no queue, no thread hand-off, so a plan is as fresh as the bus delivered it.
+    never reach the process. Each plan is decoded as it arrives, by the subscription's own
+    thread (`guarded`): no queue of ours and one thread hand-off, so a plan is as fresh as the
+    bus delivered it.
     """
 
     def __init__(self, session, handle, size_m: float) -> None:
         self.session, self.size_m = session, size_m
         self.cells: dict[str, object] = {}
-        self.handler = direct(handle, log, "plans")
+        self.handler = guarded(handle, log, "plans")
 
     def move_to(self, x: float, y: float) -> None:
         import zenoh
@@ -463,13 +463,13 @@ class AgentNode:
         import zenoh
 
         s = self.session
-        # Every message is decoded and stored as it arrives, on Zenoh's network thread: the
-        # inbox keeps the newest state and plans, so nothing queues (`direct`).
-        s.declare_subscriber(keys.WORLD_STATE, direct(self.inbox.on_state, log, "states"))
+        # Every message is decoded and stored as it arrives, by its subscription's thread: the
+        # inbox keeps the newest state and plans, so nothing queues (`guarded`).
+        s.declare_subscriber(keys.WORLD_STATE, guarded(self.inbox.on_state, log, "states"))
         if self.map.clock == "lockstep":  # every plan of every round: the exact, Jacobi order
             s.declare_subscriber(
                 keys.ALL_PLANS,
-                direct(self.inbox.on_plan, log, "plans"),
+                guarded(self.inbox.on_plan, log, "plans"),
                 allowed_origin=zenoh.Locality.REMOTE,  # our own need not come back to us
             )
         else:  # only the plans of drones that can reach this one (`Neighbourhood`)
@@ -477,7 +477,7 @@ class AgentNode:
             start = next(a.start for a in self.map.agents if a.id == self.id)
             self.neighbourhood.move_to(start[0], start[1])
         s.liveliness().declare_subscriber(
-            keys.ALL_ALIVE, direct(self.inbox.on_alive, log, "alive"), history=True
+            keys.ALL_ALIVE, guarded(self.inbox.on_alive, log, "alive"), history=True
         )
         self._plan_pubs: dict[str | None, object] = {}
         self.plan_pub_for(None if self.map.clock == "lockstep" else self._cell())
@@ -959,20 +959,9 @@ def config_from_args(args: argparse.Namespace) -> NodeConfig:
     )
 
 
-# One thread for all of Zenoh's work in an agent (its default is a runtime each for the network,
-# transmission, reception and the application, some with two workers): a drone's planner hears
-# a few messages per world step, and on a machine running fifty agents every thread is one more
-# to wake per message. Set before the first session opens; a ZENOH_RUNTIME of the user's wins.
-AGENT_ZENOH_RUNTIME = (
-    "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
-    "acc: (handover: app), net: (handover: app))"
-)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `agent` console script."""
     args = _parser().parse_args(argv)
-    os.environ.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format=f"%(asctime)s agent {args.id} %(levelname)s %(message)s",

@@ -94,24 +94,25 @@ class Receiver(threading.Thread):
                 self._log.exception("%s: handler failed; the message is dropped", self.name)
 
 
-def direct(handle, log: logging.Logger, name: str):
-    """A Zenoh callback handler that runs ``handle`` on Zenoh's own network thread.
+def guarded(handle, log: logging.Logger, name: str):
+    """A Zenoh callback handler that runs ``handle`` for each sample on a Python thread of the
+    subscriber's own (zenoh-python's default, ``indirect``), logging an exception in it and
+    going on with the next sample.
 
-    zenoh-python otherwise hands every sample of a Python callback to a thread of its own per
-    subscriber, one more thread wake-up per message: on a machine running fifty agents each
-    wake-up waits for a core, and the sample with it. Only for handlers that are quick (decode
-    one message, store it under a lock): anything slower holds up the session's network thread.
-    An exception in ``handle`` is logged and the next sample is handled as usual.
+    Not on Zenoh's network thread (``indirect=False``): a callback there waits for the GIL, and
+    while any thread of the process holds it for long (an import, loading a model for
+    `set-prior`) the network thread could not answer keepalives, and the router would drop the
+    link at its 1 s lease, taking the query being answered with it.
     """
     import zenoh
 
-    def guarded(sample) -> None:
+    def run(sample) -> None:
         try:
             handle(sample)
         except Exception:
             log.exception("%s: handler failed; the message is dropped", name)
 
-    return zenoh.handlers.Callback(guarded, indirect=False)
+    return zenoh.handlers.Callback(run)
 
 
 def plan_from_sample(sample, horizon: int, bad: BadMessages):

@@ -388,7 +388,13 @@ def _build_parser() -> argparse.ArgumentParser:
             c.add_argument("bits", type=float, metavar="BITS")
         if name == "set-goal":
             c.add_argument("goal", type=float, nargs=3, metavar=("X", "Y", "Z"))
-        c.add_argument("--timeout-s", type=float, default=3.0, help="wait this long for the acks")
+        # An agent answers set-prior once it has loaded and checked the prior: the first
+        # informed prior in an agent imports onnxruntime and loads its kernels (1-3 s on a
+        # loaded 2-core machine). Every other command is answered at once.
+        wait = 10.0 if name == "set-prior" else 3.0
+        c.add_argument(
+            "--timeout-s", type=float, default=wait, help=f"wait this long for the acks ({wait:g})"
+        )
         add_bus_arguments(c, identity="coordinator")
     vw = sub.add_parser("view", help="the run in 3D in the rerun viewer, or an .rrd file of it")
     vw.add_argument("--save", type=Path, metavar="FILE", help="write the view to this .rrd file")

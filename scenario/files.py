@@ -199,6 +199,7 @@ class Scenario:
         beta: float | None = None,
         steps: int | None = None,
         kl_budget_bits: float | None = None,
+        stop_at_goal: bool | None = None,
     ) -> Scenario:
         """A copy with command-line overrides applied to every agent; bad values raise
         `ScenarioError` naming the option."""
@@ -212,6 +213,8 @@ class Scenario:
                 episode = dataclasses.replace(episode, order=order)
             if steps is not None:
                 episode = dataclasses.replace(episode, steps=check_steps(steps, "--steps"))
+            if stop_at_goal is not None:
+                episode = dataclasses.replace(episode, stop_at_goal=stop_at_goal)
             if num_samples is not None:
                 D = check_samples(num_samples, "--samples")
                 agents = [dataclasses.replace(a, num_samples=D) for a in agents]

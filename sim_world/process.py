@@ -597,6 +597,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--start-timeout-s", type=float, default=d.start_timeout_s, help="wait for the agents"
     )
     p.add_argument("--steps", type=int, help="override T")
+    p.add_argument(
+        "--stop-at-goal",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="end the episode when every drone is at its goal (default: as the scenario says); "
+        "--no-stop-at-goal keeps the drones flying (holding at their goals) for all T steps",
+    )
     p.add_argument("--seed", type=int, help="override the run seed")
     p.add_argument("--samples", type=int, metavar="D", help="override D for every agent")
     p.add_argument("--prior", metavar="SPEC", help="override every agent's prior")
@@ -689,6 +696,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         scenario = load_scenario(cfg.scenario).with_overrides(
             steps=args.steps,
+            stop_at_goal=args.stop_at_goal,
             seed=args.seed,
             num_samples=args.samples,
             prior=args.prior,
