@@ -10,8 +10,8 @@
    dtype, finiteness) and reads its arrays. *Raw* sends the same number of bytes and the
    receiver only reads them. Alternating blocks, one run; the table gives p50 and p99 of each.
 2. **The running system.** The world and N agent processes (free clock) on the same router for
-   a while; every agent reports the latency of the peer plans it received in the last 5 s, its rates
-   in its status, and /proc gives each agent's CPU share and memory. N = 5 in an open
+   a while; every agent reports in its status the latency of the peer plans it received in
+   the last 5 s and its rates, and /proc gives each agent's CPU share and memory. N = 5 in an open
    20 x 20 x 4 m world (D = 200), N = 20 and 50 in the shipped crossing-20 and crossing-50
    scenarios (D = 100, H = 10: neighbourhoods bound what each agent hears), each with the
    agents' default rate cap (50 plans/s) and with it off.
