@@ -324,14 +324,13 @@ class PlanningRate:
     """The planning rate, adapted to the CPU the agent gets and to how fresh its inputs arrive.
 
     After each update it looks at two things: the wall time the update took against the CPU
-    time this thread spent (over 3 times: the agent waited for a core most of the time), and the
-    queueing delay of the peers' plans received since the update before (how much longer than
-    the quickest a plan took from its publisher's put to this process: it waited in some queue
-    or for some core on the way). Either
-    sign of congestion cuts the rate by a fifth; with both clear it climbs back by half a hertz
-    per update (additive increase, multiplicative decrease: every agent on a machine backs off
-    together and they share what is left). It stays within [``min_hz``, ``max_hz``], ``min_hz``
-    a plan per world step.
+    time this thread spent (over 3 times: the agent waited for a core most of the time), and
+    the queueing delay of the peers' plans received since the update before (how much longer
+    than the quickest a plan took from its publisher's put to this process: it waited in some
+    queue or for some core on the way). Either sign of congestion cuts the rate by a fifth;
+    with both clear it climbs back by half a hertz per update (additive increase,
+    multiplicative decrease: every agent on a machine backs off together and they share what is
+    left). It stays within [``min_hz``, ``max_hz``], ``min_hz`` a plan per world step.
     """
 
     LATE_MS = 20.0  # a peer plan queued longer than this says the machine is over-subscribed
@@ -637,20 +636,20 @@ class AgentNode:
         return pos
 
     def _peer_array(
-        self, st_pos: dict[str, np.ndarray], plan_of, tick: int, alive: set[str]
+        self, st_pos: dict[str, np.ndarray], plans: dict[str, Plan], tick: int, alive: set[str]
     ) -> np.ndarray:
         """(P, H, 3) predictions in map order: fresh plans shifted by age, else a fixed obstacle.
 
-        ``plan_of(peer)``: the peer's plan to use, or None. In the free clock only the peers
-        that can reach this drone within the horizon count (`_in_reach`): a peer farther away
-        adds no cost to any sample, and leaving it out saves the kernel the work.
+        In the free clock only the peers that can reach this drone within the horizon count
+        (`_in_reach`): a peer farther away adds no cost to any sample, and leaving it out saves
+        the kernel the work.
         """
         peers = self.peers
         if self.map.clock == "free" and self.position is not None:
             peers = self._in_reach()
         out = np.empty((len(peers), self.H, 3))
         for j, peer in enumerate(peers):
-            p = plan_of(peer) if peer in alive else None
+            p = plans.get(peer) if peer in alive else None
             age = tick - p.tick if p is not None else -1
             if p is not None and 0 <= age <= self.fresh_ticks:
                 out[j] = plan_at_age(self._decoded_positions(peer, p), age)
@@ -786,7 +785,7 @@ class AgentNode:
                 t_start, cpu_start = time.monotonic(), time.thread_time()
                 with self.inbox.cond:
                     plans, alive = dict(self.inbox.latest), set(self.inbox.alive)
-                self._update(x, self._peer_array(st_pos, plans.get, t, alive), rng)
+                self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
                 ibr_round += 1
                 actions, positions = self._plan(x)
                 # Peers need a plan per world step, not per update: publish the first plan of
@@ -833,7 +832,7 @@ class AgentNode:
                 alive = set(self.inbox.alive)
             if stop.is_set():
                 return
-            self._update(x, self._peer_array(st_pos, got.get, t, alive), rng)
+            self._update(x, self._peer_array(st_pos, got, t, alive), rng)
             actions, positions = self._plan(x)
             self.publish_plan(t, r, actions, positions)
 
