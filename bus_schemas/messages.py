@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 import sys
 from typing import Annotated, Any, Literal
 
@@ -34,6 +35,7 @@ from bus_schemas.limits import (
 SCHEMA_VERSION = 2
 
 _DTYPES = {"<f8": np.float64, "<f4": np.float32}
+_FORMATS = {"<f8": "d", "<f4": "f"}  # the same dtypes as memoryview formats (native: x86, ARM)
 
 
 class SchemaError(ValueError):
@@ -78,14 +80,15 @@ class Array(msgspec.Struct, forbid_unknown_fields=True):
         ):
             want = tuple("N" if s is None else s for s in shape)
             raise ValueError(f"{name} has shape {tuple(self.shape)}, expected {want}")
-        itemsize = 8 if self.dtype == "<f8" else 4
+        fmt = _FORMATS[self.dtype]
+        itemsize = struct.calcsize(fmt)
         n = math.prod(self.shape)
         if len(self.data) != n * itemsize:
             raise ValueError(
                 f"{name} holds {len(self.data)} bytes, expected {n * itemsize} "
                 f"for shape {tuple(self.shape)}"
             )
-        values = memoryview(self.data).cast("d" if itemsize == 8 else "f")
+        values = memoryview(self.data).cast(fmt)
         # A sum is finite only if every term is (NaN and inf propagate); a non-finite sum may
         # also be an overflow of finite values, which the exact check tells apart.
         if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):

@@ -69,7 +69,7 @@ class Receiver(threading.Thread):
     """Drains a subscriber declared with ``zenoh.handlers.RingChannel(n)`` on its own thread.
 
     A ring keeps the newest ``n`` samples and drops older ones, so a receiver that falls behind
-    (a busy planner on a loaded machine) never blocks Zenoh's network thread or builds an
+    (a busy process on a loaded machine) never blocks Zenoh's network thread or builds an
     unbounded backlog: latency stays bounded and the newest plans win. The thread ends when the
     session closes. An exception in ``handle`` is logged and the loop goes on.
     """
@@ -77,8 +77,7 @@ class Receiver(threading.Thread):
     def __init__(self, subscriber, handle, log: logging.Logger, name: str) -> None:
         super().__init__(name=name, daemon=True)
         self._sub = subscriber
-        self._handle = handle
-        self._log = log
+        self._handle = _logged(handle, log, name)
 
     def run(self) -> None:
         import zenoh
@@ -88,16 +87,26 @@ class Receiver(threading.Thread):
                 sample = self._sub.recv()
             except zenoh.ZError:
                 return  # the session closed
-            try:
-                self._handle(sample)
-            except Exception:
-                self._log.exception("%s: handler failed; the message is dropped", self.name)
+            self._handle(sample)
+
+
+def _logged(handle, log: logging.Logger, name: str):
+    """``handle``, with an exception in it logged instead of raised: the message is dropped and
+    the next one is handled as usual."""
+
+    def run(item) -> None:
+        try:
+            handle(item)
+        except Exception:
+            log.exception("%s: handler failed; the message is dropped", name)
+
+    return run
 
 
 def guarded(handle, log: logging.Logger, name: str):
-    """A Zenoh callback handler that runs ``handle`` for each sample on a Python thread of the
-    subscriber's own (zenoh-python's default, ``indirect``), logging an exception in it and
-    going on with the next sample.
+    """A Zenoh callback handler that runs ``handle`` for each sample (or query) on a Python
+    thread of the subscriber's own (zenoh-python's default, ``indirect``), logging an exception
+    in it and going on with the next (`_logged`).
 
     Not on Zenoh's network thread (``indirect=False``): a callback there waits for the GIL, and
     while any thread of the process holds it for long (an import, loading a model for
@@ -106,13 +115,7 @@ def guarded(handle, log: logging.Logger, name: str):
     """
     import zenoh
 
-    def run(sample) -> None:
-        try:
-            handle(sample)
-        except Exception:
-            log.exception("%s: handler failed; the message is dropped", name)
-
-    return zenoh.handlers.Callback(run)
+    return zenoh.handlers.Callback(_logged(handle, log, name))
 
 
 def plan_from_sample(sample, horizon: int, bad: BadMessages):

@@ -44,6 +44,7 @@ from bus_schemas.process import (
     WorldMapUnavailableError,
     answer_command,
     fetch_world_map,
+    guarded,
     liveliness_change,
     plan_from_sample,
     stop_on_signals,
@@ -102,12 +103,18 @@ class _FlightBus:
         self.bridge, self.horizon, self.bad = bridge, horizon, bad
         self.order = StateOrder(max_age_s=bridge.safety.tracking_lost_s)
         self._subs = [
-            session.declare_subscriber(keys.WORLD_STATE, self._guard(self.on_state)),
-            session.declare_subscriber(keys.ALL_PLANS, self._guard(self.on_plan)),
-            session.liveliness().declare_subscriber(
-                keys.ALL_ALIVE, self._guard(self.on_alive), history=True
+            session.declare_subscriber(
+                keys.WORLD_STATE, guarded(self.on_state, log, "deploy on_state")
             ),
-            session.declare_queryable(keys.DEPLOY_CMD, self._guard(self.on_cmd)),
+            session.declare_subscriber(
+                keys.ALL_PLANS, guarded(self.on_plan, log, "deploy on_plan")
+            ),
+            session.liveliness().declare_subscriber(
+                keys.ALL_ALIVE, guarded(self.on_alive, log, "deploy on_alive"), history=True
+            ),
+            session.declare_queryable(
+                keys.DEPLOY_CMD, guarded(self.on_cmd, log, "deploy on_cmd")
+            ),
         ]
         self.status_pub = session.declare_publisher(
             keys.DEPLOY_STATUS, congestion_control=zenoh.CongestionControl.DROP
@@ -116,15 +123,6 @@ class _FlightBus:
         self._done = threading.Event()
         self._status = threading.Thread(target=self._publish_status, name="deploy-status")
         self._status.start()
-
-    def _guard(self, fn):
-        def call(arg) -> None:
-            try:
-                fn(arg)
-            except Exception:  # a handler's bug must not take Zenoh's thread with it
-                log.exception("deploy: %s failed; the message is dropped", fn.__name__)
-
-        return call
 
     def on_state(self, sample) -> None:
         try:
