@@ -141,19 +141,23 @@ class _Inbox:
         self.bad = bad
         self.cond = threading.Condition()
         self.state: WorldState | None = None
+        self.state_arrived = 0.0  # when it arrived [s, monotonic]
         self.latest: dict[str, Plan] = {}
         self.by_round: dict[tuple[int, int], dict[str, Plan]] = {}
         self.alive: set[str] = set()
         # (arrival [s, monotonic], latency [ms]) of the peer plans received; the status reports
         # the last LATENCY_WINDOW_S of them, so that it says how fresh plans arrive now.
         self.latency_ms: deque[tuple[float, float]] = deque(maxlen=4000)
-        self.latest_ms = 0.0  # the largest queueing delay since `take_latest_ms` [ms]
+        # The queueing delays of the plans since `take_delays_ms` [ms] (bounded: nobody takes
+        # them in lockstep or while paused).
+        self.delays_ms: deque[float] = deque(maxlen=2000)
         self._base_ms: dict[str, float] = {}
 
-    def take_latest_ms(self) -> float:
-        """The largest queueing delay of a peer plan since the last call [ms] (0 if none)."""
-        ms, self.latest_ms = self.latest_ms, 0.0
-        return ms
+    def take_delays_ms(self) -> list[float]:
+        """The queueing delays of the peer plans received since the last call [ms]."""
+        d = list(self.delays_ms)
+        self.delays_ms.clear()
+        return d
 
     def on_state(self, sample) -> None:
         try:
@@ -163,7 +167,7 @@ class _Inbox:
             return
         with self.cond:
             # Arrival order, not tick order: a restarted world starts again at tick 0.
-            self.state = st
+            self.state, self.state_arrived = st, time.monotonic()
             self.cond.notify_all()
 
     def on_plan(self, sample) -> None:
@@ -182,7 +186,7 @@ class _Inbox:
             # constant clock offset between two hosts does not read as congestion.
             base = min(ms, self._base_ms.get(sender, ms) + 0.001)
             self._base_ms[sender] = base
-            self.latest_ms = max(self.latest_ms, ms - base)
+            self.delays_ms.append(ms - base)
         with self.cond:
             self.latest[sender] = plan  # the newest to arrive: a restarted peer counts from 0
             self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
@@ -321,31 +325,88 @@ class Neighbourhood:
 
 
 class PlanningRate:
-    """The planning rate, adapted to the CPU the agent gets and to how fresh its inputs arrive.
+    """The planning rate: a whole number of updates per world step, moved one step at a time by
+    how congested the machine and the bus are.
 
-    After each update it looks at two things: the wall time the update took against the CPU
-    time this thread spent (over 3 times: the agent waited for a core most of the time), and
-    the queueing delay of the peers' plans received since the update before (how much longer
-    than the quickest a plan took from its publisher's put to this process: it waited in some
-    queue or for some core on the way). Either sign of congestion cuts the rate by a fifth;
-    with both clear it climbs back by half a hertz per update (additive increase,
-    multiplicative decrease: every agent on a machine backs off together and they share what is
-    left). It stays within [``min_hz``, ``max_hz``], ``min_hz`` a plan per world step.
+    Once per `PERIOD_S` of wall time, whatever the rate, it looks at what that period saw: the
+    wall time the updates took against the CPU time they used (over `STARVED` times: they waited
+    for a core most of the time) and the queueing delay of the peers' plans received (how much
+    longer than the quickest from that sender a plan took from its publisher's put to this
+    process; its 90th percentile over `LATE_MS`: plans queue on the way). Two congested periods
+    in a row take a step down, four clear ones a step up; anything between holds. It starts at
+    `BASE` updates per step (peers get two plans a step), and below that a period that is not
+    congested counts as clear, so an agent cut by a passing burst comes back. It stays within
+    [one per step, ``max_hz``] (``max_hz`` alone if it is less than one per step).
+
+    Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
+    are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
+    that agents share, with their update times spread over the period (`wait_s`), keep the load
+    even, while continuous rates drifted apart, cut the agents that heard more peers and stacked
+    updates into bursts that queued everyone's plans. A rate held steady beat one that searched
+    (docs/benchmarks.md).
     """
 
-    LATE_MS = 20.0  # a peer plan queued longer than this says the machine is over-subscribed
+    PERIOD_S = 0.5
+    LATE_MS = 12.0  # the 90th percentile of a period's peer-plan queueing delay, at most
+    STARVED = 4.0  # a period's update wall time over its CPU time, at most
+    STREAK = 2  # congested periods in a row that take a step down (clear ones: twice as many up)
+    BASE = 2  # updates per world step to start at and come back to: peers get two plans a step
 
-    def __init__(self, max_hz: float, min_hz: float) -> None:
+    def __init__(self, max_hz: float, dt_s: float, phase: float = 0.0) -> None:
+        """``max_hz``: the cap (0: none); ``dt_s``: the world step; ``phase`` in [0, 1): where
+        in each period this agent's updates fall (`wait_s`)."""
+        self.dt_s = dt_s
         self.max_hz = max_hz if max_hz > 0 else 1000.0
-        self.min_hz = min(min_hz, self.max_hz)
-        self.hz = self.max_hz
+        self.max_steps = max(1, int(self.max_hz * dt_s + 1e-9))
+        self.steps = min(self.BASE, self.max_steps)  # updates per world step
+        self.phase = phase % 1.0
+        self._since: float | None = None
+        self._wall = self._cpu = 0.0
+        self._delays: list[float] = []
+        self._streak = 0  # > 0: clear periods in a row; < 0: congested ones
 
-    def observe(self, wall_s: float, cpu_s: float, late_ms: float = 0.0) -> None:
-        starved = wall_s / max(cpu_s, 1e-6)
-        if starved > 3.0 or late_ms > self.LATE_MS:
-            self.hz = max(self.min_hz, self.hz * 0.8)
-        elif starved < 1.3 and late_ms < self.LATE_MS / 2:
-            self.hz = min(self.max_hz, self.hz + 0.5)
+    @property
+    def hz(self) -> float:
+        """The planning rate in force [Hz]."""
+        return min(self.max_hz, self.steps / self.dt_s)
+
+    def observe(
+        self, wall_s: float, cpu_s: float, delays_ms: Sequence[float] = (), now: float | None = None
+    ) -> None:
+        """One update took ``wall_s`` of wall time and ``cpu_s`` of this thread's CPU; the peer
+        plans that arrived since the last call queued ``delays_ms``. ``now``: monotonic [s]."""
+        now = time.monotonic() if now is None else now
+        if self._since is None:
+            self._since = now
+        self._wall += wall_s
+        self._cpu += cpu_s
+        self._delays.extend(delays_ms)
+        if now - self._since < self.PERIOD_S:
+            return
+        starved = self._wall / max(self._cpu, 1e-6)
+        d = sorted(self._delays)
+        late = d[int(0.9 * (len(d) - 1))] if d else 0.0  # one outlier in a few does not count
+        congested = starved > self.STARVED or late > self.LATE_MS
+        if congested:
+            self._streak = min(self._streak, 0) - 1
+        elif self.steps < self.BASE or (starved < 0.5 * self.STARVED and late < self.LATE_MS / 3):
+            self._streak = max(self._streak, 0) + 1
+        else:
+            self._streak = 0
+        if self._streak <= -self.STREAK:
+            self.steps, self._streak = max(1, self.steps - 1), 0
+        elif self._streak >= self.STREAK * (1 if self.steps < self.BASE else 2):
+            self.steps, self._streak = min(self.max_steps, self.steps + 1), 0
+        self._since, self._wall, self._cpu, self._delays = now, 0.0, 0.0, []
+
+    def wait_s(self, started: float, now: float) -> float:
+        """How long to wait after an update that started at ``started``, at ``now`` (both wall
+        clock, `time.time` [s]): until this agent's next slot about a period later. Slots are
+        ``(k + phase) / hz`` on the shared wall clock, so agents with their phases spread over
+        [0, 1) take turns instead of waking together: a machine's cores see the team's updates
+        one after another, not in bursts that queue everyone's plans behind each other."""
+        k = round((started + 1.0 / self.hz) * self.hz - self.phase)
+        return max(0.0, (k + self.phase) / self.hz - now)
 
 
 class AgentNode:
@@ -390,7 +451,9 @@ class AgentNode:
         self.beta_used = settings.beta  # the last update's beta (a budget's choice)
         self.published: deque[float] = deque(maxlen=500)
         self.updated: deque[float] = deque(maxlen=500)  # updates whose plan was not published
-        self.rate = PlanningRate(cfg.max_rate_hz, 1.0 / world.dt_s)
+        # Phases spread over the team in the map's order (`PlanningRate.wait_s`).
+        phase = self.order.index(self.id) / len(self.order) if self.id in self.order else 0.0
+        self.rate = PlanningRate(cfg.max_rate_hz, world.dt_s, phase)
         self.position: np.ndarray | None = None
         self.state_stamp_ns = 0  # wall-clock stamp of the state the plans start from
         self._positions_cache: tuple | None = None  # (state, positions by id, ids, (N, 3))
@@ -732,9 +795,15 @@ class AgentNode:
         plan_tick = -1
         rng = None
         said_done = False
-        published_tick, last_pub = -1, 0.0
-        pub_hz = self.cfg.publish_rate_hz or 2.0 / self.limits.dt_s  # two plans a world step
+        # Peers need a plan per world step, not one per update: each tick has as many
+        # publication slots as the publication period fits in it (two by default), timed from
+        # the arrival of the tick's state, and the first update to end in a slot publishes, so
+        # that the bus carries what it can deliver fresh (docs/runtime.md) and an update rate
+        # above the publication rate fills every slot.
+        pub_hz = self.cfg.publish_rate_hz or 2.0 / self.limits.dt_s
         pub_period = 1.0 / pub_hz
+        per_tick = max(1, round(pub_hz * self.limits.dt_s))
+        published_tick, published_slot, tick_arrived, tick_pubs, last_pub = -1, -1, 0.0, 0, 0.0
         while not stop.is_set():
             st = self._wait_state(stop, last_tick if self.map.clock == "lockstep" else -1)
             if st is None:
@@ -782,26 +851,37 @@ class AgentNode:
                 last_tick = t
                 self.inbox.forget_before(t)
             else:
-                t_start, cpu_start = time.monotonic(), time.thread_time()
+                t_start, cpu_start, wall_start = time.monotonic(), time.thread_time(), time.time()
                 with self.inbox.cond:
                     plans, alive = dict(self.inbox.latest), set(self.inbox.alive)
                 self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
                 ibr_round += 1
                 actions, positions = self._plan(x)
-                # Peers need a plan per world step, not per update: publish the first plan of
-                # each tick and then at most publish_rate_hz, so that the bus carries what it
-                # can deliver fresh (docs/runtime.md).
-                if t != published_tick or time.monotonic() - last_pub >= pub_period:
+                now = time.monotonic()
+                if t != published_tick:
+                    published_tick, published_slot, tick_pubs = t, -1, 0
+                    tick_arrived = min(now, self.inbox.state_arrived)
+                slot = min(per_tick - 1, int((now - tick_arrived) / pub_period))
+                # A slot not yet published in, or an update about a period after the last
+                # publication (updates at the publication rate drift against the ticks and
+                # would otherwise land two in one slot now and then).
+                if tick_pubs < per_tick and (
+                    slot > published_slot or now - last_pub >= 0.75 * pub_period
+                ):
                     self.publish_plan(t, ibr_round, actions, positions)
-                    published_tick, last_pub = t, time.monotonic()
+                    published_slot, tick_pubs, last_pub = (
+                        max(slot, published_slot),
+                        tick_pubs + 1,
+                        now,
+                    )
                 else:
                     self.updated.append(time.monotonic())
                 self.rate.observe(
                     time.monotonic() - t_start,
                     time.thread_time() - cpu_start,
-                    self.inbox.take_latest_ms(),
+                    self.inbox.take_delays_ms(),
                 )
-                stop.wait(max(0.0, 1.0 / self.rate.hz - (time.monotonic() - t_start)))
+                stop.wait(self.rate.wait_s(wall_start, time.time()))
             if time.monotonic() - last_status >= self.cfg.status_period_s:
                 self.publish_status()
                 last_status = time.monotonic()

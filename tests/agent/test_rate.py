@@ -1,5 +1,6 @@
-"""The adaptive planning rate: it backs off when peer plans queue or the CPU is short, climbs
-back when both clear, and a clock offset between hosts does not read as queueing."""
+"""The adaptive planning rate: whole updates per world step, a step down when peer plans queue
+or the CPU is short, back up when both clear; update times spread over the team; and a clock
+offset between hosts does not read as queueing."""
 
 import logging
 import time
@@ -11,21 +12,89 @@ from bus_schemas.messages import encode
 from bus_schemas.process import BadMessages
 from tests.support.payloads import valid_plan
 
+DT = 0.2  # a world step [s]
 
-def test_queued_plans_cut_the_rate_to_one_plan_per_world_step_and_a_clear_bus_restores_it():
-    rate = PlanningRate(max_hz=50.0, min_hz=5.0)
-    for _ in range(100):
-        rate.observe(0.001, 0.001, late_ms=PlanningRate.LATE_MS * 2)
+
+def _rate(max_hz: float = 50.0, phase: float = 0.0) -> PlanningRate:
+    """A planning rate whose first period starts at t = 0."""
+    rate = PlanningRate(max_hz=max_hz, dt_s=DT, phase=phase)
+    rate.observe(0.0, 0.0, [], now=0.0)
+    return rate
+
+
+def _periods(rate: PlanningRate, n: int, t0: float, *, late_ms=0.0, starved=1.0) -> float:
+    """Feed ``n`` control periods of ten updates each; returns the time after them."""
+    for k in range(n):
+        start = t0 + k * rate.PERIOD_S
+        for j in range(1, 11):  # the last exactly at the period's end
+            rate.observe(0.001 * starved, 0.001, [late_ms] * 3, now=start + j * rate.PERIOD_S / 10)
+    return t0 + n * rate.PERIOD_S
+
+
+def test_queued_plans_step_the_rate_down_to_one_plan_per_world_step_and_a_clear_bus_restores_it():
+    rate = _rate()
+    assert rate.hz == 10.0, "starts at two updates a world step"
+    t = _periods(rate, 1, 0.0, late_ms=PlanningRate.LATE_MS * 2)
+    assert rate.hz == 10.0, "one congested period is a passing burst"
+    t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
+    assert rate.hz == 5.0, "two in a row take a step down"
+    t = _periods(rate, 10, t, late_ms=PlanningRate.LATE_MS * 2)
     assert rate.hz == 5.0, "never below a plan per world step"
-    rate.observe(0.001, 0.001, late_ms=PlanningRate.LATE_MS / 4)
-    assert rate.hz == 5.5, "additive increase"
-    for _ in range(200):
-        rate.observe(0.001, 0.001, late_ms=0.0)
-    assert rate.hz == 50.0, "back to the cap, never above"
-    rate.observe(0.001, 0.001, late_ms=PlanningRate.LATE_MS * 0.75)  # in the dead band
-    assert rate.hz == 50.0
-    rate.observe(0.010, 0.001)  # waited for a core for 9 of its 10 ms
-    assert rate.hz == 40.0, "multiplicative decrease"
+    t = _periods(rate, 2, t, late_ms=PlanningRate.LATE_MS * 0.75)
+    assert rate.hz == 10.0, "below two a step, not congested is enough to come back"
+    t = _periods(rate, 8, t, late_ms=PlanningRate.LATE_MS * 0.75)
+    assert rate.hz == 10.0, "above it, plans that queue a little hold the rate"
+    t = _periods(rate, 4, t, late_ms=0.0)
+    assert rate.hz == 15.0, "four clear periods: a step up"
+    t = _periods(rate, 200, t, late_ms=0.0)
+    assert rate.hz == 50.0, "up to the cap, never above"
+    _periods(rate, 2, t, starved=10.0)  # updates waited for a core 9 ms of every 10
+    assert rate.hz == 45.0, "a starved CPU steps down too"
+
+
+def test_the_rate_decides_per_period_of_wall_time_not_per_update():
+    fast, slow = _rate(), _rate()
+    for i in range(1, 401):  # 4 s: four hundred updates for one, forty for the other, all clear
+        fast.observe(0.001, 0.001, [], now=i / 100)
+        if i % 10 == 0:
+            slow.observe(0.001, 0.001, [], now=i / 100)
+    assert fast.hz > 10.0, "both climbed"
+    assert fast.hz == slow.hz, "an agent that plans fast climbs no faster than a slow one"
+
+
+def test_one_late_plan_among_many_is_not_congestion_but_a_tenth_of_them_is():
+    rate = _rate()
+    late = PlanningRate.LATE_MS * 3
+    t = 0.0
+    for _ in range(2):
+        t += rate.PERIOD_S  # exact: a power of two
+        rate.observe(0.001, 0.001, [1.0] * 29 + [late], now=t)
+    assert rate.hz == 10.0, "the 90th percentile, not the worst"
+    for _ in range(2):
+        t += rate.PERIOD_S
+        rate.observe(0.001, 0.001, [1.0] * 25 + [late] * 5, now=t)
+    assert rate.hz == 5.0
+
+
+def test_a_cap_below_one_plan_per_world_step_is_kept():
+    rate = _rate(2.0)
+    assert rate.hz == 2.0
+    _periods(rate, 20, 0.0)
+    assert rate.hz == 2.0
+    assert PlanningRate(max_hz=0.0, dt_s=DT).max_steps > 100, "0 means no cap"
+
+
+def test_update_times_spread_over_the_team_by_phase():
+    n = 20
+    rates = [PlanningRate(max_hz=50.0, dt_s=DT, phase=i / n) for i in range(n)]
+    started = 1_000_000.0123  # all agents start an update at the same moment
+    wakes = sorted((started + r.wait_s(started, started + 0.001)) % 0.1 for r in rates)
+    gaps = [b - a for a, b in zip(wakes, wakes[1:], strict=False)]
+    assert min(gaps) > 0.1 / n * 0.9, "one agent every period / N, not all at once"
+    for r in rates:  # and each keeps about its period
+        w = r.wait_s(started, started + 0.001)
+        assert 0.5 / r.hz <= w + 0.001 <= 1.5 / r.hz
+    assert rates[0].wait_s(started, started + 1.0) == 0.0, "an overrun goes on at once"
 
 
 def _sample(plan):
@@ -39,7 +108,9 @@ def test_queueing_delay_is_measured_above_the_quickest_plan_so_a_clock_offset_is
     for seq in range(20):
         inbox.on_plan(_sample(valid_plan(seq=seq, stamp_ns=time.time_ns() - offset_ns)))
     assert inbox.latency_ms[-1][1] >= 400, "the raw latency carries the offset"
-    assert inbox.take_latest_ms() < 20, "the queueing delay does not"
-    assert inbox.take_latest_ms() == 0.0, "taken: reset until the next plan"
+    delays = inbox.take_delays_ms()
+    assert len(delays) == 20 and max(delays) < 20, "the queueing delay does not"
+    assert inbox.take_delays_ms() == [], "taken: empty until the next plan"
     inbox.on_plan(_sample(valid_plan(seq=21, stamp_ns=time.time_ns() - offset_ns - 60_000_000)))
-    assert 55 < inbox.take_latest_ms() < 80, "a plan 60 ms later than the others queued 60 ms"
+    (late,) = inbox.take_delays_ms()
+    assert 55 < late < 80, "a plan 60 ms later than the others queued 60 ms"
