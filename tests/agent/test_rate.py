@@ -2,6 +2,7 @@
 or the CPU is short, back up when both clear; update times spread over the team; and a clock
 offset between hosts does not read as queueing."""
 
+import itertools
 import logging
 import time
 from types import SimpleNamespace
@@ -89,7 +90,7 @@ def test_update_times_spread_over_the_team_by_phase():
     rates = [PlanningRate(max_hz=50.0, dt_s=DT, phase=i / n) for i in range(n)]
     started = 1_000_000.0123  # all agents start an update at the same moment
     wakes = sorted((started + r.wait_s(started, started + 0.001)) % 0.1 for r in rates)
-    gaps = [b - a for a, b in zip(wakes, wakes[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(wakes)]
     assert min(gaps) > 0.1 / n * 0.9, "one agent every period / N, not all at once"
     for r in rates:  # and each keeps about its period
         w = r.wait_s(started, started + 0.001)
