@@ -334,9 +334,12 @@ class PlanningRate:
     longer than the quickest from that sender a plan took from its publisher's put to this
     process; its 90th percentile over `LATE_MS`: plans queue on the way). Two congested periods
     in a row take a step down, four clear ones a step up; anything between holds. It starts at
-    `BASE` updates per step (peers get two plans a step), and below that a period that is not
-    congested counts as clear, so an agent cut by a passing burst comes back. It stays within
-    [one per step, ``max_hz``] (``max_hz`` alone if it is less than one per step).
+    one update per step, the least load while a team starts; below `BASE` (peers get two plans
+    a step) a period that is not congested is enough to step up, so an agent cut by a passing
+    burst comes back; above it a clear period must have heard `EVIDENCE` peer plans (a drone
+    that hears nobody stays at `BASE`: with nothing to measure it does not claim the machine).
+    It stays within [one per step, ``max_hz``] (``max_hz`` alone if it is less than one per
+    step).
 
     Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
     are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
@@ -350,7 +353,8 @@ class PlanningRate:
     LATE_MS = 12.0  # the 90th percentile of a period's peer-plan queueing delay, at most
     STARVED = 4.0  # a period's update wall time over its CPU time, at most
     STREAK = 2  # congested periods in a row that take a step down (clear ones: twice as many up)
-    BASE = 2  # updates per world step to start at and come back to: peers get two plans a step
+    BASE = 2  # updates per world step to come back to: peers get two plans a step
+    EVIDENCE = 5  # peer plans a period must have heard to count as clear above BASE
 
     def __init__(self, max_hz: float, dt_s: float, phase: float = 0.0) -> None:
         """``max_hz``: the cap (0: none); ``dt_s``: the world step; ``phase`` in [0, 1): where
@@ -358,7 +362,7 @@ class PlanningRate:
         self.dt_s = dt_s
         self.max_hz = max_hz if max_hz > 0 else 1000.0
         self.max_steps = max(1, int(self.max_hz * dt_s + 1e-9))
-        self.steps = min(self.BASE, self.max_steps)  # updates per world step
+        self.steps = 1  # updates per world step: the least, until a clear period says more
         self.phase = phase % 1.0
         self._since: float | None = None
         self._wall = self._cpu = 0.0
@@ -389,7 +393,9 @@ class PlanningRate:
         congested = starved > self.STARVED or late > self.LATE_MS
         if congested:
             self._streak = min(self._streak, 0) - 1
-        elif self.steps < self.BASE or (starved < 0.5 * self.STARVED and late < self.LATE_MS / 3):
+        elif self.steps < self.BASE or (
+            starved < 0.5 * self.STARVED and late < self.LATE_MS / 3 and len(d) >= self.EVIDENCE
+        ):
             self._streak = max(self._streak, 0) + 1
         else:
             self._streak = 0

@@ -34,8 +34,10 @@ def _periods(rate: PlanningRate, n: int, t0: float, *, late_ms=0.0, starved=1.0)
 
 def test_queued_plans_step_the_rate_down_to_one_plan_per_world_step_and_a_clear_bus_restores_it():
     rate = _rate()
-    assert rate.hz == 10.0, "starts at two updates a world step"
-    t = _periods(rate, 1, 0.0, late_ms=PlanningRate.LATE_MS * 2)
+    assert rate.hz == 5.0, "starts at one update a world step"
+    t = _periods(rate, 2, 0.0, late_ms=PlanningRate.LATE_MS * 0.75)
+    assert rate.hz == 10.0, "two periods not congested: two a world step"
+    t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
     assert rate.hz == 10.0, "one congested period is a passing burst"
     t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
     assert rate.hz == 5.0, "two in a row take a step down"
@@ -56,9 +58,9 @@ def test_queued_plans_step_the_rate_down_to_one_plan_per_world_step_and_a_clear_
 def test_the_rate_decides_per_period_of_wall_time_not_per_update():
     fast, slow = _rate(), _rate()
     for i in range(1, 401):  # 4 s: four hundred updates for one, forty for the other, all clear
-        fast.observe(0.001, 0.001, [], now=i / 100)
+        fast.observe(0.001, 0.001, [1.0], now=i / 100)
         if i % 10 == 0:
-            slow.observe(0.001, 0.001, [], now=i / 100)
+            slow.observe(0.001, 0.001, [1.0] * 10, now=i / 100)
     assert fast.hz > 10.0, "both climbed"
     assert fast.hz == slow.hz, "an agent that plans fast climbs no faster than a slow one"
 
@@ -66,7 +68,7 @@ def test_the_rate_decides_per_period_of_wall_time_not_per_update():
 def test_one_late_plan_among_many_is_not_congestion_but_a_tenth_of_them_is():
     rate = _rate()
     late = PlanningRate.LATE_MS * 3
-    t = 0.0
+    t = _periods(rate, 2, 0.0)
     for _ in range(2):
         t += rate.PERIOD_S  # exact: a power of two
         rate.observe(0.001, 0.001, [1.0] * 29 + [late], now=t)
@@ -75,6 +77,15 @@ def test_one_late_plan_among_many_is_not_congestion_but_a_tenth_of_them_is():
         t += rate.PERIOD_S
         rate.observe(0.001, 0.001, [1.0] * 25 + [late] * 5, now=t)
     assert rate.hz == 5.0
+
+
+def test_a_drone_that_hears_no_peer_plans_at_two_per_world_step():
+    rate = _rate()
+    t = 0.0
+    for _ in range(40):
+        t += rate.PERIOD_S
+        rate.observe(0.001, 0.001, [], now=t)
+    assert rate.hz == 10.0, "no plans heard: no evidence that the machine has room for more"
 
 
 def test_a_cap_below_one_plan_per_world_step_is_kept():
@@ -89,9 +100,10 @@ def test_update_times_spread_over_the_team_by_phase():
     n = 20
     rates = [PlanningRate(max_hz=50.0, dt_s=DT, phase=i / n) for i in range(n)]
     started = 1_000_000.0123  # all agents start an update at the same moment
-    wakes = sorted((started + r.wait_s(started, started + 0.001)) % 0.1 for r in rates)
+    period = 1.0 / rates[0].hz
+    wakes = sorted((started + r.wait_s(started, started + 0.001)) % period for r in rates)
     gaps = [b - a for a, b in itertools.pairwise(wakes)]
-    assert min(gaps) > 0.1 / n * 0.9, "one agent every period / N, not all at once"
+    assert min(gaps) > period / n * 0.9, "one agent every period / N, not all at once"
     for r in rates:  # and each keeps about its period
         w = r.wait_s(started, started + 0.001)
         assert 0.5 / r.hz <= w + 0.001 <= 1.5 / r.hz
