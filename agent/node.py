@@ -334,7 +334,8 @@ class PlanningRate:
     longer than the quickest from that sender a plan took from its publisher's put to this
     process; its 90th percentile over `LATE_MS`: plans queue on the way). Two congested periods
     in a row take a step down, four clear ones a step up; anything between holds. It starts at
-    one update per step, the least load while a team starts; below `BASE` (peers get two plans
+    one update per step, the least load while a team starts, and doubles every two clear
+    periods until the first congested one (as TCP's slow start); below `BASE` (peers get two plans
     a step) a period that is not congested is enough to step up, so an agent cut by a passing
     burst comes back; above it a clear period must have heard `EVIDENCE` peer plans (a drone
     that hears nobody stays at `BASE`: with nothing to measure it does not claim the machine).
@@ -368,6 +369,7 @@ class PlanningRate:
         self._wall = self._cpu = 0.0
         self._delays: list[float] = []
         self._streak = 0  # > 0: clear periods in a row; < 0: congested ones
+        self._starting = True  # no congested period yet
 
     @property
     def hz(self) -> float:
@@ -399,10 +401,13 @@ class PlanningRate:
             self._streak = max(self._streak, 0) + 1
         else:
             self._streak = 0
+        if congested:
+            self._starting = False
         if self._streak <= -self.STREAK:
             self.steps, self._streak = max(1, self.steps - 1), 0
-        elif self._streak >= self.STREAK * (1 if self.steps < self.BASE else 2):
-            self.steps, self._streak = min(self.max_steps, self.steps + 1), 0
+        elif self._streak >= self.STREAK * (1 if self._starting or self.steps < self.BASE else 2):
+            up = self.steps if self._starting else 1  # doubling until the first congestion
+            self.steps, self._streak = min(self.max_steps, self.steps + up), 0
         self._since, self._wall, self._cpu, self._delays = now, 0.0, 0.0, []
 
     def wait_s(self, started: float, now: float) -> float:

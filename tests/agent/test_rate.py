@@ -37,6 +37,11 @@ def test_queued_plans_step_the_rate_down_to_one_plan_per_world_step_and_a_clear_
     assert rate.hz == 5.0, "starts at one update a world step"
     t = _periods(rate, 2, 0.0, late_ms=PlanningRate.LATE_MS * 0.75)
     assert rate.hz == 10.0, "two periods not congested: two a world step"
+    t = _periods(rate, 2, t)
+    assert rate.hz == 20.0, "doubling while nothing was congested yet"
+    t = _periods(rate, 2, t, late_ms=PlanningRate.LATE_MS * 2)
+    assert rate.hz == 15.0, "then a step down"
+    t = _periods(rate, 2, t, late_ms=PlanningRate.LATE_MS * 2)
     t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
     assert rate.hz == 10.0, "one congested period is a passing burst"
     t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
@@ -72,11 +77,11 @@ def test_one_late_plan_among_many_is_not_congestion_but_a_tenth_of_them_is():
     for _ in range(2):
         t += rate.PERIOD_S  # exact: a power of two
         rate.observe(0.001, 0.001, [1.0] * 29 + [late], now=t)
-    assert rate.hz == 10.0, "the 90th percentile, not the worst"
+    assert rate.hz == 20.0, "the 90th percentile, not the worst: clear, it climbs on"
     for _ in range(2):
         t += rate.PERIOD_S
         rate.observe(0.001, 0.001, [1.0] * 25 + [late] * 5, now=t)
-    assert rate.hz == 5.0
+    assert rate.hz == 15.0
 
 
 def test_a_drone_that_hears_no_peer_plans_at_two_per_world_step():

@@ -34,7 +34,8 @@ def test_status_lists_every_agent_with_its_fields(run):
             "bad_messages",
         ):
             assert key in a, key
-        assert a["plan_rate_hz"] > 5 and a["plan_age_s"] is not None and a["plan_age_s"] < 1.0
+        # at least a plan per world step (0.2 s), the adaptive rate's floor, less timing
+        assert a["plan_rate_hz"] >= 4.5 and a["plan_age_s"] is not None and a["plan_age_s"] < 1.0
     assert agents["cf1"]["prior_kind"] == "informed" and agents["cf1"]["prior_spread_mps"] == 0.5
     assert agents["cf1"]["model_sha256"] and len(agents["cf1"]["model_sha256"]) == 64
     assert agents["cf2"]["prior_kind"] == "uniform" and agents["cf2"]["model_sha256"] is None
