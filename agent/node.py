@@ -415,9 +415,10 @@ class PlanningRate:
         clock, `time.time` [s]): until this agent's next slot about a period later. Slots are
         ``(k + phase) / hz`` on the shared wall clock, so agents with their phases spread over
         [0, 1) take turns instead of waking together: a machine's cores see the team's updates
-        one after another, not in bursts that queue everyone's plans behind each other."""
+        one after another, not in bursts that queue everyone's plans behind each other. Never
+        more than one and a half periods, even if the wall clock steps back in between."""
         k = round((started + 1.0 / self.hz) * self.hz - self.phase)
-        return max(0.0, (k + self.phase) / self.hz - now)
+        return min(1.5 / self.hz, max(0.0, (k + self.phase) / self.hz - now))
 
 
 class AgentNode:

@@ -113,6 +113,8 @@ def test_update_times_spread_over_the_team_by_phase():
         w = r.wait_s(started, started + 0.001)
         assert 0.5 / r.hz <= w + 0.001 <= 1.5 / r.hz
     assert rates[0].wait_s(started, started + 1.0) == 0.0, "an overrun goes on at once"
+    stepped_back = rates[0].wait_s(started, started - 3600.0)  # the wall clock set back an hour
+    assert stepped_back <= 1.5 / rates[0].hz, "a clock step never parks the planner"
 
 
 def _sample(plan):
