@@ -274,7 +274,11 @@ def test_a_cut_host_is_lost_within_the_lease_heals_and_a_restarted_agent_rejoins
             "cf2 back after the heal\n" + tail(),
         )
         obs.wait(seen_by("cf1", "cf2", True), 10, "cf1 with cf2 in its peers again")
+        obs.wait(seen_by("cf2", "cf1", True), 10, "cf2 planning again")
         assert procs["cf2"].poll() is None, "cf2 survived the cut\n" + tail()
+        # The world samples who is alive once per tick (0.2 s): a return and a kill within one
+        # tick would be neither a return nor a loss to it.
+        time.sleep(1.0)
 
         # Kill cf2 outright and start it again under the same id: it rejoins the running team.
         procs["cf2"].kill()
