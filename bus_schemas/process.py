@@ -25,9 +25,19 @@ def stop_on_signals() -> Iterator[threading.Event]:
     stops the process there instead.
     """
     stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
+
+    fired: list[bool] = []
+
+    def on_signal(*_) -> None:
+        # Not stop.set() here: the handler runs on the main thread between two bytecodes,
+        # maybe inside stop.wait() with the event's lock held, and Event.set takes that lock:
+        # the process would hang for good (a world did, after its launcher's kill -9). A thread
+        # takes the lock once the main thread lets go of it; once, however many signals come.
+        if not fired:
+            fired.append(True)
+            threading.Thread(target=stop.set, name="stop", daemon=True).start()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield stop
     finally:
