@@ -337,10 +337,8 @@ class PlanningRate:
     one update per step, the least load while a team starts, and doubles every two clear
     periods until the first congested one (as TCP's slow start); below `BASE` (peers get two plans
     a step) a period that is not congested is enough to step up, so an agent cut by a passing
-    burst comes back; above it a clear period must have heard `EVIDENCE` peer plans (a drone
-    that hears nobody stays at `BASE`: with nothing to measure it does not claim the machine).
-    It stays within [one per step, ``max_hz``] (``max_hz`` alone if it is less than one per
-    step).
+    burst comes back. It stays within [one per step, ``max_hz``] (``max_hz`` alone if it is
+    less than one per step).
 
     Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
     are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
@@ -355,7 +353,6 @@ class PlanningRate:
     STARVED = 4.0  # a period's update wall time over its CPU time, at most
     STREAK = 2  # congested periods in a row that take a step down (clear ones: twice as many up)
     BASE = 2  # updates per world step to come back to: peers get two plans a step
-    EVIDENCE = 5  # peer plans a period must have heard to count as clear above BASE
 
     def __init__(self, max_hz: float, dt_s: float, phase: float = 0.0) -> None:
         """``max_hz``: the cap (0: none); ``dt_s``: the world step; ``phase`` in [0, 1): where
@@ -395,9 +392,7 @@ class PlanningRate:
         congested = starved > self.STARVED or late > self.LATE_MS
         if congested:
             self._streak = min(self._streak, 0) - 1
-        elif self.steps < self.BASE or (
-            starved < 0.5 * self.STARVED and late < self.LATE_MS / 3 and len(d) >= self.EVIDENCE
-        ):
+        elif self.steps < self.BASE or (starved < 0.5 * self.STARVED and late < self.LATE_MS / 3):
             self._streak = max(self._streak, 0) + 1
         else:
             self._streak = 0

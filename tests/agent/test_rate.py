@@ -84,15 +84,6 @@ def test_one_late_plan_among_many_is_not_congestion_but_a_tenth_of_them_is():
     assert rate.hz == 15.0
 
 
-def test_a_drone_that_hears_no_peer_plans_at_two_per_world_step():
-    rate = _rate()
-    t = 0.0
-    for _ in range(40):
-        t += rate.PERIOD_S
-        rate.observe(0.001, 0.001, [], now=t)
-    assert rate.hz == 10.0, "no plans heard: no evidence that the machine has room for more"
-
-
 def test_a_cap_below_one_plan_per_world_step_is_kept():
     rate = _rate(2.0)
     assert rate.hz == 2.0
