@@ -135,10 +135,15 @@ class NodeConfig:
 class _Inbox:
     """What the callbacks receive: the latest world state, the peers' plans, who is alive."""
 
-    def __init__(self, me: str, horizon: int, bad: BadMessages) -> None:
+    KEEP_TICKS = 3  # the rounds of this many ticks, the newest included, are kept (lockstep)
+
+    def __init__(self, me: str, horizon: int, bad: BadMessages, rounds: bool = False) -> None:
+        """``rounds``: keep each tick's plans by IBR round (lockstep waits for them); in the
+        free clock only the latest plan of each peer counts."""
         self.me = me
         self.horizon = horizon
         self.bad = bad
+        self.rounds = rounds
         self.cond = threading.Condition()
         self.state: WorldState | None = None
         self.state_arrived = 0.0  # when it arrived [s, monotonic]
@@ -189,7 +194,10 @@ class _Inbox:
             self.delays_ms.append(ms - base)
         with self.cond:
             self.latest[sender] = plan  # the newest to arrive: a restarted peer counts from 0
-            self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
+            if self.rounds:
+                if (plan.tick, plan.ibr_round) not in self.by_round:
+                    self._forget_locked(plan.tick - self.KEEP_TICKS + 1)
+                self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
             self.cond.notify_all()
 
     def on_alive(self, sample) -> None:
@@ -203,8 +211,11 @@ class _Inbox:
 
     def forget_before(self, tick: int) -> None:
         with self.cond:
-            for k in [k for k in self.by_round if k[0] < tick]:
-                del self.by_round[k]
+            self._forget_locked(tick)
+
+    def _forget_locked(self, tick: int) -> None:
+        for k in [k for k in self.by_round if k[0] < tick]:
+            del self.by_round[k]
 
 
 def fetch_map(session, timeout_s: float, stop: threading.Event, bad: BadMessages) -> WorldMap:
@@ -449,7 +460,7 @@ class AgentNode:
             map_weights(world),
         )
         self.bad = bad
-        self.inbox = _Inbox(self.id, self.H, bad)
+        self.inbox = _Inbox(self.id, self.H, bad, rounds=world.clock == "lockstep")
         self.seq = 0
         self.A = np.zeros((self.H, 3))
         self.ess = 0.0

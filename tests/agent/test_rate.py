@@ -125,3 +125,19 @@ def test_queueing_delay_is_measured_above_the_quickest_plan_so_a_clock_offset_is
     inbox.on_plan(_sample(valid_plan(seq=21, stamp_ns=time.time_ns() - offset_ns - 60_000_000)))
     (late,) = inbox.take_delays_ms()
     assert 55 < late < 80, "a plan 60 ms later than the others queued 60 ms"
+
+
+def test_the_inbox_keeps_rounds_only_in_lockstep_and_only_for_the_last_ticks():
+    """A free-clock agent updates many times a tick and never asks for rounds: keeping every
+    plan by (tick, round) grew without bound (about a hundred plans a second at 50 agents)."""
+    free = _Inbox("cf2", 20, BadMessages(logging.getLogger("test")))
+    lockstep = _Inbox("cf2", 20, BadMessages(logging.getLogger("test")), rounds=True)
+    for tick in range(200):
+        for r in range(4):
+            for inbox in (free, lockstep):
+                inbox.on_plan(_sample(valid_plan(seq=tick * 4 + r, tick=tick, ibr_round=r)))
+    assert free.by_round == {} and free.latest["cf1"].tick == 199
+    kept = sorted({t for t, _ in lockstep.by_round})
+    assert kept == [197, 198, 199], "the rounds of the last ticks, no more"
+    assert len(lockstep.by_round) == 3 * 4
+    assert lockstep.by_round[(199, 3)]["cf1"].seq == 199 * 4 + 3
