@@ -82,6 +82,7 @@ from bus_schemas.supervision import Supervisor
 log = logging.getLogger("agent")
 LAND_SPEED_MPS = 0.5  # descent speed of `land` in simulation
 LATENCY_WINDOW_S = 5.0  # the status's peer-plan latency covers the plans of the last 5 s
+RATE_WINDOW_S = 2.0  # the status's planning rate counts the updates of the last 2 s
 
 
 class AgentStartError(RuntimeError):
@@ -146,7 +147,6 @@ class _Inbox:
         self.rounds = rounds
         self.cond = threading.Condition()
         self.state: WorldState | None = None
-        self.state_arrived = 0.0  # when it arrived [s, monotonic]
         self.latest: dict[str, Plan] = {}
         self.by_round: dict[tuple[int, int], dict[str, Plan]] = {}
         self.alive: set[str] = set()
@@ -172,7 +172,7 @@ class _Inbox:
             return
         with self.cond:
             # Arrival order, not tick order: a restarted world starts again at tick 0.
-            self.state, self.state_arrived = st, time.monotonic()
+            self.state = st
             self.cond.notify_all()
 
     def on_plan(self, sample) -> None:
@@ -319,20 +319,23 @@ class Neighbourhood:
     def __init__(self, session, handle, size_m: float) -> None:
         self.session, self.size_m = session, size_m
         self.cells: dict[str, object] = {}
+        self.here: str | None = None  # the cell the subscriptions are around
         self.handler = guarded(handle, log, "plans")
 
     def move_to(self, x: float, y: float) -> None:
         import zenoh
 
-        want = set(keys.cells_around(x, y, self.size_m))
-        if want == set(self.cells):
+        here = keys.cell_of(x, y, self.size_m)
+        if here == self.here:  # the same cell: the same subscriptions
             return
+        want = set(keys.cells_around(x, y, self.size_m))
         for c in set(self.cells) - want:
             self.cells.pop(c).undeclare()
         for c in want - set(self.cells):
             self.cells[c] = self.session.declare_subscriber(
                 keys.plans_in(c), self.handler, allowed_origin=zenoh.Locality.REMOTE
             )
+        self.here = here  # only once they all are declared
 
 
 class PlanningRate:
@@ -346,10 +349,14 @@ class PlanningRate:
     process; its 90th percentile over `LATE_MS`: plans queue on the way). Two congested periods
     in a row take a step down, four clear ones a step up; anything between holds. It starts at
     one update per step, the least load while a team starts, and doubles every two clear
-    periods until the first congested one (as TCP's slow start); below `BASE` (peers get two plans
+    periods until the first congested one, which halves it (as TCP's slow start: the last
+    doubling overshot, and the whole team overshot with it); below `BASE` (peers get two plans
     a step) a period that is not congested is enough to step up, so an agent cut by a passing
-    burst comes back. It stays within [one per step, ``max_hz``] (``max_hz`` alone if it is
-    less than one per step).
+    burst comes back. A step up that is cut again within `HOLD` periods doubles the clear
+    periods the next one needs (up to `MAX_BACKOFF` times), one that holds resets them: on a
+    machine that cannot afford the next step, agents stop probing it every second, and each
+    probe had congested everyone's plans. It stays within [one per step, ``max_hz``]
+    (``max_hz`` alone if it is less than one per step).
 
     Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
     are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
@@ -364,6 +371,8 @@ class PlanningRate:
     STARVED = 4.0  # a period's update wall time over its CPU time, at most
     STREAK = 2  # congested periods in a row that take a step down (clear ones: twice as many up)
     BASE = 2  # updates per world step to come back to: peers get two plans a step
+    HOLD = 8  # periods a step up must last to count as held
+    MAX_BACKOFF = 16  # a step up that did not hold doubles the wait for the next, up to this
 
     def __init__(self, max_hz: float, dt_s: float, phase: float = 0.0) -> None:
         """``max_hz``: the cap (0: none); ``dt_s``: the world step; ``phase`` in [0, 1): where
@@ -378,6 +387,9 @@ class PlanningRate:
         self._delays: list[float] = []
         self._streak = 0  # > 0: clear periods in a row; < 0: congested ones
         self._starting = True  # no congested period yet
+        self._period = 0  # control periods so far
+        self._probe: int | None = None  # the period of the last step up, until it holds
+        self._backoff = 1  # the clear periods a step up needs, times this
 
     @property
     def hz(self) -> float:
@@ -407,14 +419,31 @@ class PlanningRate:
             self._streak = max(self._streak, 0) + 1
         else:
             self._streak = 0
-        if congested:
+        self._period += 1
+        if congested and self._starting:
+            # The end of the slow start: the last doubling overshot, so go back halfway (as
+            # TCP does) instead of a step at a time while the whole team is congested.
             self._starting = False
-        if self._streak <= -self.STREAK:
-            self.steps, self._streak = max(1, self.steps - 1), 0
-        elif self._streak >= self.STREAK * (1 if self._starting or self.steps < self.BASE else 2):
-            up = self.steps if self._starting else 1  # doubling until the first congestion
-            self.steps, self._streak = min(self.max_steps, self.steps + up), 0
+            self.steps, self._streak = max(1, self.steps // 2), 0
+        elif self._streak <= -self.STREAK:
+            if self._probe is not None:  # a step up that did not hold: probe half as often
+                self._backoff = min(self.MAX_BACKOFF, 2 * self._backoff)
+            self.steps, self._streak, self._probe = max(1, self.steps - 1), 0, None
+        elif self._streak >= self._clear_needed():
+            if self._starting:  # doubling until the first congestion
+                self.steps = min(self.max_steps, 2 * self.steps)
+            else:
+                self.steps, self._probe = min(self.max_steps, self.steps + 1), self._period
+            self._streak = 0
+        if self._probe is not None and self._period - self._probe >= self.HOLD:
+            self._backoff, self._probe = 1, None  # the step up held
         self._since, self._wall, self._cpu, self._delays = now, 0.0, 0.0, []
+
+    def _clear_needed(self) -> int:
+        """Clear periods in a row that take a step up now."""
+        if self._starting:
+            return self.STREAK
+        return self.STREAK * (1 if self.steps < self.BASE else 2) * self._backoff
 
     def wait_s(self, started: float, now: float) -> float:
         """How long to wait after an update that started at ``started``, at ``now`` (both wall
@@ -425,6 +454,31 @@ class PlanningRate:
         more than one and a half periods, even if the wall clock steps back in between."""
         k = round((started + 1.0 / self.hz) * self.hz - self.phase)
         return min(1.5 / self.hz, max(0.0, (k + self.phase) / self.hz - now))
+
+
+class PublicationBudget:
+    """Which finished updates publish their plan: at most ``rate_hz`` plans a second on
+    average, the first update after a quiet spell at once, an update a little early after a
+    late one too (a token bucket of `BURST` plans). Updates at the publication rate all
+    publish, however they drift against the world's ticks; updates at three times the rate
+    publish one in three."""
+
+    BURST = 1.5
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self._tokens = self.BURST
+        self._at: float | None = None
+
+    def take(self, now: float) -> bool:
+        """Whether an update that ended at ``now`` (monotonic [s]) publishes its plan."""
+        if self._at is not None:
+            self._tokens = min(self.BURST, self._tokens + (now - self._at) * self.rate_hz)
+        self._at = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
 
 
 class AgentNode:
@@ -467,8 +521,9 @@ class AgentNode:
         self.kl_bits = 0.0  # the KL the last update spent [bits]
         self.kl_budget_bits = settings.kl_budget_bits
         self.beta_used = settings.beta  # the last update's beta (a budget's choice)
-        self.published: deque[float] = deque(maxlen=500)
-        self.updated: deque[float] = deque(maxlen=500)  # updates whose plan was not published
+        # When the updates ended, published or not [s, monotonic]; the status's rate counts
+        # the last RATE_WINDOW_S of them.
+        self.updates: deque[float] = deque(maxlen=1000)
         # Phases spread over the team in the map's order (`PlanningRate.wait_s`).
         phase = self.order.index(self.id) / len(self.order) if self.id in self.order else 0.0
         self.rate = PlanningRate(cfg.max_rate_hz, world.dt_s, phase)
@@ -645,17 +700,22 @@ class AgentNode:
             self.neighbourhood.move_to(self.position[0], self.position[1])
         self.seq += 1
         if planned:  # the status's rate is the planning rate: a held drone's plans are not
-            self.published.append(time.monotonic())
+            self.updates.append(time.monotonic())
 
     def publish_status(self) -> None:
         now = time.monotonic()
-        recent = sorted(t for t in (*self.published, *self.updated) if now - t <= 2.0)
+        recent = self.updates  # in time order: drop what left the window, count the rest
+        while recent and now - recent[0] > RATE_WINDOW_S:
+            recent.popleft()
         rate = (
             (len(recent) - 1) / (recent[-1] - recent[0])
             if len(recent) > 1 and recent[-1] > recent[0]
             else 0.0
         )
-        recent_lat = [ms for t, ms in list(self.inbox.latency_ms) if now - t <= LATENCY_WINDOW_S]
+        window = self.inbox.latency_ms  # appended in arrival order by the plan callbacks
+        while window and now - window[0][0] > LATENCY_WINDOW_S:
+            window.popleft()
+        recent_lat = [ms for _, ms in list(window)]
         lat = np.percentile(np.array(recent_lat), [50, 99]) if recent_lat else None
         prior, beta, goal = self.controls()
         with self.inbox.cond:
@@ -692,9 +752,10 @@ class AgentNode:
         cached = self._positions_cache
         if cached is not None and cached[0] is st:
             return cached[1]
-        pos = {d.id: np.array(d.position, dtype=np.float64) for d in st.drones}
-        ids = list(pos)
-        self._positions_cache = (st, pos, ids, np.array([pos[i] for i in ids]).reshape(-1, 3))
+        ids = [d.id for d in st.drones]
+        P = np.array([d.position for d in st.drones], dtype=np.float64).reshape(-1, 3)
+        pos = dict(zip(ids, P, strict=True))
+        self._positions_cache = (st, pos, ids, P)
         return pos
 
     def _in_reach(self) -> list[str]:
@@ -813,15 +874,10 @@ class AgentNode:
         plan_tick = -1
         rng = None
         said_done = False
-        # Peers need a plan per world step, not one per update: each tick has as many
-        # publication slots as the publication period fits in it (two by default), timed from
-        # the arrival of the tick's state, and the first update to end in a slot publishes, so
-        # that the bus carries what it can deliver fresh (docs/runtime.md) and an update rate
-        # above the publication rate fills every slot.
-        pub_hz = self.cfg.publish_rate_hz or 2.0 / self.limits.dt_s
-        pub_period = 1.0 / pub_hz
-        per_tick = max(1, round(pub_hz * self.limits.dt_s))
-        published_tick, published_slot, tick_arrived, tick_pubs, last_pub = -1, -1, 0.0, 0, 0.0
+        # Peers need a plan per world step, not one per update (docs/runtime.md): the updates
+        # publish at most the publication rate (two plans per world step by default), the
+        # rest only warm-start the next.
+        publications = PublicationBudget(self.cfg.publish_rate_hz or 2.0 / self.limits.dt_s)
         while not stop.is_set():
             st = self._wait_state(stop, last_tick if self.map.clock == "lockstep" else -1)
             if st is None:
@@ -847,7 +903,7 @@ class AgentNode:
             if self.id not in st_pos:
                 stop.wait(0.1)
                 continue
-            x = st_pos[self.id]
+            x = st_pos[self.id].copy()  # a row of the state's array: this one is the planner's
             self.position, self.tick, self.state_stamp_ns = x, st.tick, st.stamp_ns
             t = st.tick
             if t != plan_tick:  # a new tick: warm start from the shifted plan, fresh draws
@@ -875,25 +931,10 @@ class AgentNode:
                 self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
                 ibr_round += 1
                 actions, positions = self._plan(x)
-                now = time.monotonic()
-                if t != published_tick:
-                    published_tick, published_slot, tick_pubs = t, -1, 0
-                    tick_arrived = min(now, self.inbox.state_arrived)
-                slot = min(per_tick - 1, int((now - tick_arrived) / pub_period))
-                # A slot not yet published in, or an update about a period after the last
-                # publication (updates at the publication rate drift against the ticks and
-                # would otherwise land two in one slot now and then).
-                if tick_pubs < per_tick and (
-                    slot > published_slot or now - last_pub >= 0.75 * pub_period
-                ):
+                if publications.take(time.monotonic()):
                     self.publish_plan(t, ibr_round, actions, positions)
-                    published_slot, tick_pubs, last_pub = (
-                        max(slot, published_slot),
-                        tick_pubs + 1,
-                        now,
-                    )
                 else:
-                    self.updated.append(time.monotonic())
+                    self.updates.append(time.monotonic())
                 self.rate.observe(
                     time.monotonic() - t_start,
                     time.thread_time() - cpu_start,

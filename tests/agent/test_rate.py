@@ -4,10 +4,11 @@ offset between hosts does not read as queueing."""
 
 import itertools
 import logging
+import random
 import time
 from types import SimpleNamespace
 
-from agent.node import PlanningRate, _Inbox
+from agent.node import PlanningRate, PublicationBudget, _Inbox
 from bus_schemas import keys
 from bus_schemas.messages import encode
 from bus_schemas.process import BadMessages
@@ -39,9 +40,10 @@ def test_queued_plans_step_the_rate_down_to_one_plan_per_world_step_and_a_clear_
     assert rate.hz == 10.0, "two periods not congested: two a world step"
     t = _periods(rate, 2, t)
     assert rate.hz == 20.0, "doubling while nothing was congested yet"
-    t = _periods(rate, 2, t, late_ms=PlanningRate.LATE_MS * 2)
-    assert rate.hz == 15.0, "then a step down"
-    t = _periods(rate, 2, t, late_ms=PlanningRate.LATE_MS * 2)
+    t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
+    assert rate.hz == 10.0, "the first congested period ends the slow start: half the rate"
+    t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
+    t = _periods(rate, 1, t, late_ms=0.0)
     t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
     assert rate.hz == 10.0, "one congested period is a passing burst"
     t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
@@ -81,7 +83,32 @@ def test_one_late_plan_among_many_is_not_congestion_but_a_tenth_of_them_is():
     for _ in range(2):
         t += rate.PERIOD_S
         rate.observe(0.001, 0.001, [1.0] * 25 + [late] * 5, now=t)
-    assert rate.hz == 15.0
+    assert rate.hz == 10.0, "a tenth of them is: the first congestion halves the rate"
+
+
+def test_a_step_up_that_does_not_hold_makes_the_next_wait_twice_as_long():
+    """At fifty agents on two cores every agent sits at one update a step; each one that
+    stepped up after a second without congestion congested everyone's plans again."""
+    congested, fine = PlanningRate.LATE_MS * 2, PlanningRate.LATE_MS * 0.75
+    rate = _rate()
+    t = _periods(rate, 1, 0.0, late_ms=congested)  # the slow start ends at once
+    waits = []
+    for _ in range(6):
+        n = 0
+        while rate.hz == 5.0:
+            t, n = _periods(rate, 1, t, late_ms=fine), n + 1
+        waits.append(n)
+        t = _periods(rate, 2, t, late_ms=congested)  # the probe fails
+        assert rate.hz == 5.0
+    assert waits == [2, 4, 8, 16, 32, 32], "twice as long each time, up to a limit"
+    while rate.hz == 5.0:
+        t = _periods(rate, 1, t, late_ms=fine)
+    t = _periods(rate, PlanningRate.HOLD, t, late_ms=fine)
+    assert rate.hz == 10.0, "this one holds"
+    t = _periods(rate, 2, t, late_ms=congested)
+    assert rate.hz == 5.0, "a cut long after a held step is congestion, not a failed probe"
+    t = _periods(rate, 2, t, late_ms=fine)
+    assert rate.hz == 10.0, "and the wait is back to two periods"
 
 
 def test_a_cap_below_one_plan_per_world_step_is_kept():
@@ -141,3 +168,19 @@ def test_the_inbox_keeps_rounds_only_in_lockstep_and_only_for_the_last_ticks():
     assert kept == [197, 198, 199], "the rounds of the last ticks, no more"
     assert len(lockstep.by_round) == 3 * 4
     assert lockstep.by_round[(199, 3)]["cf1"].seq == 199 * 4 + 3
+
+
+def test_updates_at_the_publication_rate_all_publish_however_they_drift_against_the_ticks():
+    """Publication slots counted per world tick lost a plan whenever three updates fell in one
+    tick and one in the next: twenty agents at two updates a step published 8.7 plans/s."""
+    rng = random.Random(0)
+    budget, published = PublicationBudget(10.0), 0
+    for k in range(1000):  # ten update slots a second, each update ending 0-40 ms into its slot
+        published += budget.take(k * 0.1 + rng.uniform(0.0, 0.04))
+    assert published >= 990, "every update at the rate publishes"
+    fast, t, published = PublicationBudget(10.0), 0.0, 0
+    for _ in range(3000):  # thirty updates a second
+        t += 1 / 30
+        published += fast.take(t)
+    assert abs(published / t - 10.0) < 0.2, "faster updates publish at the rate, no more"
+    assert fast.take(t + 5.0) and fast.take(t + 5.01) is False, "after a pause: one at once"
