@@ -524,6 +524,7 @@ class AgentNode:
         # When the updates ended, published or not [s, monotonic]; the status's rate counts
         # the last RATE_WINDOW_S of them.
         self.updates: deque[float] = deque(maxlen=1000)
+        self._windows = threading.Lock()  # pruning the status's windows
         # Phases spread over the team in the map's order (`PlanningRate.wait_s`).
         phase = self.order.index(self.id) / len(self.order) if self.id in self.order else 0.0
         self.rate = PlanningRate(cfg.max_rate_hz, world.dt_s, phase)
@@ -704,18 +705,18 @@ class AgentNode:
 
     def publish_status(self) -> None:
         now = time.monotonic()
-        recent = self.updates  # in time order: drop what left the window, count the rest
-        while recent and now - recent[0] > RATE_WINDOW_S:
-            recent.popleft()
+        with self._windows:  # commands publish a status too, from their own thread
+            updates, window = self.updates, self.inbox.latency_ms  # both in time order
+            while updates and now - updates[0] > RATE_WINDOW_S:
+                updates.popleft()
+            while window and now - window[0][0] > LATENCY_WINDOW_S:
+                window.popleft()
+            recent, recent_lat = list(updates), [ms for _, ms in list(window)]
         rate = (
             (len(recent) - 1) / (recent[-1] - recent[0])
             if len(recent) > 1 and recent[-1] > recent[0]
             else 0.0
         )
-        window = self.inbox.latency_ms  # appended in arrival order by the plan callbacks
-        while window and now - window[0][0] > LATENCY_WINDOW_S:
-            window.popleft()
-        recent_lat = [ms for _, ms in list(window)]
         lat = np.percentile(np.array(recent_lat), [50, 99]) if recent_lat else None
         prior, beta, goal = self.controls()
         with self.inbox.cond:
