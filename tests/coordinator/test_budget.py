@@ -102,8 +102,17 @@ kl_budget_bits = 100.0
 def test_sigma_auto_tunes_the_informed_spread_within_its_bounds(bus):
     bus.world("env1", "--steps", "100000", "--prior", "informed:sigma=auto", "--samples", "30")
     bus.agent("cf1", "env1", "--max-rate-hz", "20")
-    snap = bus.wait_status(lambda s: "cf1" in s and s["cf1"].plan_seq > 40, timeout=60)
-    st = snap["cf1"]
+    # The spread moves by factors of 1.25 up or down, so it can pass through its start again
+    # (an ESS near a band's edge): what matters is that it moves, whenever a status samples it.
+    spreads = []
+
+    def moved(snap) -> bool:
+        st = snap.get("cf1")
+        if st is None or st.plan_seq < 5:
+            return False
+        spreads.append(st.prior_spread_mps)
+        return st.prior_spread_mps != 0.5
+
+    st = bus.wait_status(moved, timeout=60)["cf1"]
     assert st.prior_id == "informed:sigma=auto"
-    assert 0.1 <= st.prior_spread_mps <= 1.0
-    assert st.prior_spread_mps != 0.5, "the spread moved from where it started"
+    assert all(0.1 <= s <= 1.0 for s in spreads), "within its bounds all along"
