@@ -195,8 +195,10 @@ class _Inbox:
         with self.cond:
             self.latest[sender] = plan  # the newest to arrive: a restarted peer counts from 0
             if self.rounds:
-                if (plan.tick, plan.ibr_round) not in self.by_round:
-                    self._forget_locked(plan.tick - self.KEEP_TICKS + 1)
+                if (plan.tick, plan.ibr_round) not in self.by_round:  # a new round: drop old ticks
+                    oldest = plan.tick - self.KEEP_TICKS + 1
+                    for k in [k for k in self.by_round if k[0] < oldest]:
+                        del self.by_round[k]
                 self.by_round.setdefault((plan.tick, plan.ibr_round), {})[sender] = plan
             self.cond.notify_all()
 
@@ -208,14 +210,6 @@ class _Inbox:
         with self.cond:
             (self.alive.add if alive else self.alive.discard)(agent)
             self.cond.notify_all()
-
-    def forget_before(self, tick: int) -> None:
-        with self.cond:
-            self._forget_locked(tick)
-
-    def _forget_locked(self, tick: int) -> None:
-        for k in [k for k in self.by_round if k[0] < tick]:
-            del self.by_round[k]
 
 
 def fetch_map(session, timeout_s: float, stop: threading.Event, bad: BadMessages) -> WorldMap:
@@ -924,7 +918,6 @@ class AgentNode:
             elif self.map.clock == "lockstep":
                 self._lockstep_tick(stop, t, x, st_pos, rng)
                 last_tick = t
-                self.inbox.forget_before(t)
             else:
                 t_start, cpu_start, wall_start = time.monotonic(), time.thread_time(), time.time()
                 with self.inbox.cond:
