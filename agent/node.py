@@ -67,7 +67,7 @@ from bus_schemas.process import (
     fetch_world_map,
     guarded,
     liveliness_change,
-    plan_from_sample,
+    plan_from_bytes,
     stop_on_signals,
 )
 from bus_schemas.session import (
@@ -134,9 +134,20 @@ class NodeConfig:
 
 
 class _Inbox:
-    """What the callbacks receive: the latest world state, the peers' plans, who is alive."""
+    """What the callbacks receive: the latest world state, the peers' plans, who is alive.
+
+    A plan is decoded on the planner's thread, not the subscription's (`take_plans`): the
+    callback only notes its key, bytes and arrival time. Decoding on a thread woken for each
+    plan cost about 90 µs of CPU a plan, a batch on the planner's thread about 12 µs (the
+    same decode, with the caches warm), and at 50 drones on a 2-core PC that difference is a
+    seventh of the machine (docs/benchmarks.md). Every plan is still checked, counted if bad
+    and timed at its arrival; the planner files them before each update, so none waits longer
+    than one planning period. Lockstep, which waits for each round's plans, files them as
+    they arrive.
+    """
 
     KEEP_TICKS = 3  # the rounds of this many ticks, the newest included, are kept (lockstep)
+    PENDING = 4096  # plans received and not yet filed, at most (the planner files them often)
 
     def __init__(self, me: str, horizon: int, bad: BadMessages, rounds: bool = False) -> None:
         """``rounds``: keep each tick's plans by IBR round (lockstep waits for them); in the
@@ -150,6 +161,9 @@ class _Inbox:
         self.latest: dict[str, Plan] = {}
         self.by_round: dict[tuple[int, int], dict[str, Plan]] = {}
         self.alive: set[str] = set()
+        # (key, bytes, arrival [ns, wall clock], arrival [s, monotonic]) of the plans not yet
+        # filed (`take_plans`): appended by the subscriptions' threads, taken by the planner's.
+        self.pending: deque[tuple[str, bytes, int, float]] = deque(maxlen=self.PENDING)
         # (arrival [s, monotonic], latency [ms]) of the peer plans received; the status reports
         # the last LATENCY_WINDOW_S of them, so that it says how fresh plans arrive now.
         self.latency_ms: deque[tuple[float, float]] = deque(maxlen=4000)
@@ -176,7 +190,23 @@ class _Inbox:
             self.cond.notify_all()
 
     def on_plan(self, sample) -> None:
-        plan = plan_from_sample(sample, self.horizon, self.bad)
+        item = (str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), time.monotonic())
+        if self.rounds:  # lockstep waits for each round's plans
+            self._file(*item)
+        else:
+            self.pending.append(item)
+
+    def take_plans(self) -> dict[str, Plan]:
+        """Files the plans received since the last call (decoded, checked, timed); returns the
+        latest plan of each peer."""
+        pending = self.pending
+        while pending:
+            self._file(*pending.popleft())
+        with self.cond:
+            return dict(self.latest)
+
+    def _file(self, key: str, data: bytes, arrived_ns: int, arrived_s: float) -> None:
+        plan = plan_from_bytes(key, data, self.horizon, self.bad)
         if plan is None:
             return
         sender = plan.agent_id
@@ -184,8 +214,8 @@ class _Inbox:
             self.bad.add("wrong-sender", sender, "a remote plan under this agent's own id")
             return
         if plan.stamp_ns:
-            ms = (time.time_ns() - plan.stamp_ns) / 1e6
-            self.latency_ms.append((time.monotonic(), ms))
+            ms = (arrived_ns - plan.stamp_ns) / 1e6
+            self.latency_ms.append((arrived_s, ms))
             # Queueing delay, as LEDBAT measures it: the latency above the least seen from this
             # sender (which creeps up by a microsecond a plan, to follow clock drift), so a
             # constant clock offset between two hosts does not read as congestion.
@@ -856,6 +886,7 @@ class AgentNode:
                 if time.monotonic() >= next_status:
                     self.inbox.cond.release()
                     try:
+                        self.inbox.take_plans()  # checked and counted while there is no state
                         self.publish_status()
                     finally:
                         self.inbox.cond.acquire()
@@ -877,6 +908,9 @@ class AgentNode:
             st = self._wait_state(stop, last_tick if self.map.clock == "lockstep" else -1)
             if st is None:
                 break
+            # Every plan received is filed (checked, counted if bad) each time round, whatever
+            # the mode: the planner's own copy is taken just before its update.
+            self.inbox.take_plans()
             if st.done:
                 self.state_name = "stopped"
                 self.publish_status()
@@ -920,8 +954,9 @@ class AgentNode:
                 last_tick = t
             else:
                 t_start, cpu_start, wall_start = time.monotonic(), time.thread_time(), time.time()
+                plans = self.inbox.take_plans()
                 with self.inbox.cond:
-                    plans, alive = dict(self.inbox.latest), set(self.inbox.alive)
+                    alive = set(self.inbox.alive)
                 self._update(x, self._peer_array(st_pos, plans, t, alive), rng)
                 ibr_round += 1
                 actions, positions = self._plan(x)

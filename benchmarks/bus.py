@@ -9,7 +9,14 @@
    `Plan` (H = 20), encodes it with msgspec, and the receiver decodes and validates it (shape,
    dtype, finiteness) and reads its arrays. *Raw* sends the same number of bytes and the
    receiver only reads them. Alternating blocks, one run; the table gives p50 and p99 of each.
-2. **The running system.** The world and N agent processes (free clock) on the same router for
+2. **Receiving a plan: the CPU it costs.** One process publishes real plans from 20 senders in
+   9 cells (400 plans/s in all); another receives them on 9 subscriptions, as an agent
+   listening to its neighbourhood does, and reports the CPU time of the whole process (every
+   thread, Zenoh's included) per plan. *Ours* is the agent's inbox in the free clock: the
+   callback notes each plan and a planner thread files the batch (decode, check, time) every
+   0.2 s. *Filed on arrival* is the same inbox decoding on each subscription's thread, as
+   lockstep does (and the free clock did). *Raw* only reads the bytes. Alternating blocks.
+3. **The running system.** The world and N agent processes (free clock) on the same router for
    a while; every agent reports in its status the latency of the peer plans it received in
    the last 5 s and its rates, and /proc gives each agent's CPU share and memory. N = 5 in an open
    20 x 20 x 4 m world (D = 200), N = 20 and 50 in the shipped crossing-20 and crossing-50
@@ -130,7 +137,115 @@ def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
     return np.array(lat)
 
 
-# --- 2. the running system ----------------------------------------------------------------------
+# --- 2. receiving a plan: the CPU it costs ----------------------------------------------------
+
+RECEIVE_RATE = 400.0  # plans/s, from 20 senders in 9 cells
+
+
+def _bench_plan_key(i: int) -> str:
+    return keys.plan(f"cf{i + 1}", f"c{i % 9}_0")
+
+
+def receive_publisher(endpoint: str) -> None:
+    """Child process: publish plans from 20 senders in 9 cells at `RECEIVE_RATE` until killed."""
+    rng = np.random.default_rng(0)
+    with open_session(BusConfig(connect=(endpoint,))) as s:
+        pubs = [
+            (f"cf{i + 1}", s.declare_publisher(_bench_plan_key(i), express=True))
+            for i in range(20)
+        ]
+        t, seq = time.monotonic(), 0
+        while True:
+            for agent, pub in pubs:
+                plan = Plan(
+                    agent_id=agent,
+                    seq=seq,
+                    tick=seq,
+                    dt_s=0.2,
+                    actions=Array.of(rng.normal(size=(H, 3))),
+                    positions=Array.of(rng.normal(size=(H, 3))),
+                    beta=0.1,
+                    prior_id="uniform",
+                    ibr_round=1,
+                    stamp_ns=time.time_ns(),
+                )
+                pub.put(encode(plan))
+            seq += 1
+            t += len(pubs) / RECEIVE_RATE
+            time.sleep(max(0.0, t - time.monotonic()))
+
+
+def receiver(endpoint: str, mode: str, seconds: float) -> None:
+    """Child process: receive the plans on 9 cell subscriptions for ``seconds`` (after 2 s to
+    settle) and print ``<plans> <CPU seconds of this process>``."""
+    import logging
+
+    from agent.node import _Inbox
+    from bus_schemas.process import BadMessages, guarded
+
+    log = logging.getLogger("bench")
+    got = [0]
+    inbox = _Inbox("bench", H, BadMessages(log), rounds=mode == "on-arrival")
+    stop = threading.Event()
+
+    def on_plan(sample) -> None:
+        got[0] += 1
+        if mode == "raw":
+            sample.payload.to_bytes()
+        else:
+            inbox.on_plan(sample)
+
+    def planner() -> None:  # files the batch as the agent's planner does, between updates
+        while not stop.wait(0.2):
+            inbox.take_plans()
+
+    with open_session(BusConfig(connect=(endpoint,))) as s:
+        for c in range(9):
+            s.declare_subscriber(keys.plans_in(f"c{c}_0"), guarded(on_plan, log, "plans"))
+        threading.Thread(target=planner, daemon=True).start()
+        time.sleep(2.0)
+        n0, c0 = got[0], time.process_time()
+        time.sleep(seconds)
+        n, cpu = got[0] - n0, time.process_time() - c0
+        stop.set()
+        if mode != "raw" and inbox.bad.total:
+            raise SystemExit(f"receiver: {inbox.bad.snapshot()} bad plans")
+    print(n, cpu, flush=True)
+
+
+def measure_receive(endpoint: str, seconds: float, blocks: int) -> dict:
+    """CPU per plan received [µs] for each mode, and the ratios to raw."""
+    totals = {m: [0, 0.0] for m in ("ours", "on-arrival", "raw")}
+    pub = subprocess.Popen(
+        [sys.executable, __file__, "--receive-publisher", endpoint], env=_env()
+    )
+    try:
+        for _ in range(blocks):
+            for mode in totals:
+                out = subprocess.run(
+                    [sys.executable, __file__, "--receiver", endpoint, mode, str(seconds)],
+                    env=_env(),
+                    capture_output=True,
+                    text=True,
+                    timeout=60 + seconds,
+                    check=True,
+                ).stdout.split()
+                totals[mode][0] += int(out[0])
+                totals[mode][1] += float(out[1])
+    finally:
+        pub.kill()
+        pub.wait()
+    res: dict = {
+        m: {"plans": n, "cpu_us_per_plan": round(cpu / max(n, 1) * 1e6, 1)}
+        for m, (n, cpu) in totals.items()
+    }
+    raw = res["raw"]["cpu_us_per_plan"]
+    res["ratio_ours_raw"] = round(res["ours"]["cpu_us_per_plan"] / raw, 2)
+    res["ratio_on_arrival_raw"] = round(res["on-arrival"]["cpu_us_per_plan"] / raw, 2)
+    return res
+
+
+# --- 3. the running system ----------------------------------------------------------------------
 
 
 def scenario_file(path: Path, n: int) -> Path:
@@ -299,6 +414,12 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--publisher":
         publisher(sys.argv[2], sys.argv[3], int(sys.argv[4]), 0.002)
         return 0
+    if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--receive-publisher":
+        receive_publisher(sys.argv[2])
+        return 0
+    if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--receiver":
+        receiver(sys.argv[2], sys.argv[3], float(sys.argv[4]))
+        return 0
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -327,10 +448,12 @@ def main(argv: list[str] | None = None) -> int:
         }
     pair["ratio_p50"] = round(pair["ours"]["p50_ms"] / pair["raw"]["p50_ms"], 2)
     pair["ratio_p99"] = round(pair["ours"]["p99_ms"] / pair["raw"]["p99_ms"], 2)
+    with open_session(router_config(ep)):
+        receive = measure_receive(ep, seconds, blocks)
     sizes = [int(x) for x in args.agents.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         systems = [run_system(n, seconds, Path(tmp), cap) for n in sizes for cap in (50.0, 0.0)]
-    out = {"pair_latency": pair, "systems": systems}
+    out = {"pair_latency": pair, "receive_cpu": receive, "systems": systems}
     if args.json:
         print(json.dumps(out))
         return 0
@@ -338,6 +461,17 @@ def main(argv: list[str] | None = None) -> int:
     for label, m in (("ours (msgspec Plan, validated)", "ours"), ("raw bytes, same size", "raw")):
         print(f"  {label:<31} p50 {pair[m]['p50_ms']:.3f} ms  p99 {pair[m]['p99_ms']:.3f} ms")
     print(f"  {'ratio ours/raw':<31} p50 {pair['ratio_p50']:.2f}x     p99 {pair['ratio_p99']:.2f}x")
+    print(f"\nCPU per plan received ({RECEIVE_RATE:.0f} plans/s on 9 subscriptions, whole process)")
+    for label, m in (
+        ("ours (filed by the planner)", "ours"),
+        ("filed on arrival", "on-arrival"),
+        ("raw bytes", "raw"),
+    ):
+        print(f"  {label:<31} {receive[m]['cpu_us_per_plan']:.1f} µs")
+    print(
+        f"  {'ratio to raw':<31} ours {receive['ratio_ours_raw']:.2f}x, "
+        f"on arrival {receive['ratio_on_arrival_raw']:.2f}x"
+    )
     print("\nrunning system (world + N agents, free clock, D=200; cap: the agents' --max-rate-hz)")
     for s in systems:
         cap = "off" if not s["rate_cap_hz"] else f"{s['rate_cap_hz']:g} Hz"

@@ -10,10 +10,18 @@ import time
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from bus_schemas.messages import WorldMap
+from bus_schemas import keys
+from bus_schemas.ids import InvalidAgentIdError
+from bus_schemas.messages import (
+    Command,
+    CommandAck,
+    Plan,
+    SchemaError,
+    WorldMap,
+    decode,
+    encode,
+)
 
 
 @contextmanager
@@ -131,18 +139,19 @@ def guarded(handle, log: logging.Logger, name: str):
 def plan_from_sample(sample, horizon: int, bad: BadMessages):
     """The `Plan` in a Zenoh sample on ``ibr/agent/<id>/plan``, or None after counting and
     logging why it was refused (bad key, bad bytes, or a plan claiming another sender)."""
-    from bus_schemas import keys
-    from bus_schemas.ids import InvalidAgentIdError
-    from bus_schemas.messages import Plan, SchemaError, decode
+    return plan_from_bytes(str(sample.key_expr), sample.payload.to_bytes(), horizon, bad)
 
-    key = str(sample.key_expr)
+
+def plan_from_bytes(key: str, data: bytes, horizon: int, bad: BadMessages):
+    """The `Plan` in ``data``, received on ``key``, or None after counting and logging why it
+    was refused (`plan_from_sample`)."""
     try:
         sender = keys.agent_of(key)
     except InvalidAgentIdError as e:
         bad.add("bad-id", key, str(e))
         return None
     try:
-        plan = decode(sample.payload.to_bytes(), Plan, key=key, horizon=horizon)
+        plan = decode(data, Plan, key=key, horizon=horizon)
     except SchemaError as e:
         bad.add(e.kind, sender, str(e))
         return None
@@ -156,8 +165,6 @@ def liveliness_change(sample) -> tuple[str, bool] | None:
     """``(agent id, alive)`` from a liveliness sample, or None if the key is not an agent's."""
     import zenoh
 
-    from bus_schemas import keys
-    from bus_schemas.ids import InvalidAgentIdError
 
     try:
         agent = keys.agent_of(str(sample.key_expr))
@@ -173,7 +180,6 @@ def answer_command(query, key: str, responder: str, bad: BadMessages, handle):
     Returns:
         The ack sent.
     """
-    from bus_schemas.messages import Command, CommandAck, SchemaError, decode, encode
 
     with query:
         try:
@@ -211,8 +217,6 @@ def fetch_world_map(
     Raises:
         WorldMapUnavailableError: no valid map within ``timeout_s`` (or ``stop`` was set).
     """
-    from bus_schemas import keys
-    from bus_schemas.messages import SchemaError, WorldMap, decode
 
     t0 = time.monotonic()
     next_note = t0 + 5.0

@@ -12,7 +12,7 @@ from agent.node import PlanningRate, PublicationBudget, _Inbox
 from bus_schemas import keys
 from bus_schemas.messages import encode
 from bus_schemas.process import BadMessages
-from tests.support.payloads import valid_plan
+from tests.support.payloads import garbage_payloads, valid_plan
 
 DT = 0.2  # a world step [s]
 
@@ -135,9 +135,12 @@ def test_update_times_spread_over_the_team_by_phase():
     assert stepped_back <= 1.5 / rates[0].hz, "a clock step never parks the planner"
 
 
+def _raw_sample(key: str, data: bytes):
+    return SimpleNamespace(key_expr=key, payload=SimpleNamespace(to_bytes=lambda: data))
+
+
 def _sample(plan):
-    key = keys.plan(plan.agent_id, "0_0")
-    return SimpleNamespace(key_expr=key, payload=SimpleNamespace(to_bytes=lambda: encode(plan)))
+    return _raw_sample(keys.plan(plan.agent_id, "0_0"), encode(plan))
 
 
 def test_queueing_delay_is_measured_above_the_quickest_plan_so_a_clock_offset_is_not_congestion():
@@ -145,11 +148,13 @@ def test_queueing_delay_is_measured_above_the_quickest_plan_so_a_clock_offset_is
     offset_ns = 400_000_000  # the peer's clock runs 400 ms behind ours
     for seq in range(20):
         inbox.on_plan(_sample(valid_plan(seq=seq, stamp_ns=time.time_ns() - offset_ns)))
+    inbox.take_plans()
     assert inbox.latency_ms[-1][1] >= 400, "the raw latency carries the offset"
     delays = inbox.take_delays_ms()
     assert len(delays) == 20 and max(delays) < 20, "the queueing delay does not"
     assert inbox.take_delays_ms() == [], "taken: empty until the next plan"
     inbox.on_plan(_sample(valid_plan(seq=21, stamp_ns=time.time_ns() - offset_ns - 60_000_000)))
+    inbox.take_plans()
     (late,) = inbox.take_delays_ms()
     assert 55 < late < 80, "a plan 60 ms later than the others queued 60 ms"
 
@@ -163,11 +168,35 @@ def test_the_inbox_keeps_rounds_only_in_lockstep_and_only_for_the_last_ticks():
         for r in range(4):
             for inbox in (free, lockstep):
                 inbox.on_plan(_sample(valid_plan(seq=tick * 4 + r, tick=tick, ibr_round=r)))
-    assert free.by_round == {} and free.latest["cf1"].tick == 199
+    assert free.take_plans()["cf1"].tick == 199 and free.by_round == {}
     kept = sorted({t for t, _ in lockstep.by_round})
     assert kept == [197, 198, 199], "the rounds of the last ticks, no more"
     assert len(lockstep.by_round) == 3 * 4
     assert lockstep.by_round[(199, 3)]["cf1"].seq == 199 * 4 + 3
+
+
+def test_free_clock_plans_are_filed_by_the_planner_all_checked_and_timed_at_their_arrival():
+    """The subscription's thread only notes a plan; the planner decodes the batch (a thread
+    woken per plan decoded at several times the cost). Nothing is lost by the wait: every plan
+    is checked and a bad one counted, even one a good plan overtook, and the latency is the
+    arrival's, not the filing's."""
+    bad = BadMessages(logging.getLogger("test"))
+    inbox = _Inbox("cf2", 20, bad)
+    garbage = garbage_payloads()
+    for k, payload in enumerate(garbage):
+        inbox.on_plan(_sample(valid_plan(seq=2 * k)))
+        inbox.on_plan(_raw_sample(keys.plan("cf1", "0_0"), payload))
+    inbox.on_plan(_sample(valid_plan(seq=99, stamp_ns=time.time_ns())))
+    assert inbox.latest == {} and bad.total == 0, "nothing decoded on the callback"
+    time.sleep(0.1)
+    plans = inbox.take_plans()
+    assert plans["cf1"].seq == 99, "the latest good plan, whatever came between"
+    assert bad.total == len(garbage), bad.snapshot()
+    assert {"malformed", "invalid", "bad-shape", "non-finite", "version"} <= set(bad.snapshot())
+    assert inbox.latency_ms[-1][1] < 50, "timed when it arrived, not 100 ms later when filed"
+    assert inbox.take_plans()["cf1"].seq == 99 and bad.total == len(garbage), "filed once"
+    inbox.on_plan(_sample(valid_plan(agent_id="cf2", seq=5)))  # under the agent's own id
+    assert "cf2" not in inbox.take_plans() and bad.snapshot()["wrong-sender"] == 1
 
 
 def test_updates_at_the_publication_rate_all_publish_however_they_drift_against_the_ticks():
