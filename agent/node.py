@@ -200,7 +200,7 @@ class _Inbox:
         """Files the plans received since the last call (decoded, checked, timed); returns the
         latest plan of each peer."""
         pending = self.pending
-        while pending:
+        for _ in range(len(pending)):  # those here now: a flood cannot keep the planner here
             self._file(*pending.popleft())
         with self.cond:
             return dict(self.latest)
