@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 import re
-import struct
 import sys
 from typing import Annotated, Any, Literal
 
@@ -36,6 +35,7 @@ SCHEMA_VERSION = 2
 
 _DTYPES = {"<f8": np.float64, "<f4": np.float32}
 _FORMATS = {"<f8": "d", "<f4": "f"}  # the same dtypes as memoryview formats (native: x86, ARM)
+_ITEMSIZES = {"<f8": 8, "<f4": 4}
 
 
 class SchemaError(ValueError):
@@ -75,14 +75,19 @@ class Array(msgspec.Struct, forbid_unknown_fields=True):
     def check(self, name: str, shape: tuple[int | None, ...]) -> None:
         """Check the array without converting it: ``shape`` (None for a free axis), the byte
         count, finite values. Raises ValueError."""
-        if len(self.shape) != len(shape) or any(
-            want is not None and got != want for got, want in zip(self.shape, shape, strict=True)
-        ):
+        got = self.shape
+        fits = len(got) == len(shape)
+        if fits:  # a plain loop: this runs for every array of every message received
+            for g, want in zip(got, shape, strict=True):
+                if want is not None and g != want:
+                    fits = False
+                    break
+        if not fits:
             want = tuple("N" if s is None else s for s in shape)
-            raise ValueError(f"{name} has shape {tuple(self.shape)}, expected {want}")
+            raise ValueError(f"{name} has shape {tuple(got)}, expected {want}")
         fmt = _FORMATS[self.dtype]
-        itemsize = struct.calcsize(fmt)
-        n = math.prod(self.shape)
+        itemsize = _ITEMSIZES[self.dtype]
+        n = math.prod(got)
         if len(self.data) != n * itemsize:
             raise ValueError(
                 f"{name} holds {len(self.data)} bytes, expected {n * itemsize} "
