@@ -136,14 +136,14 @@ class NodeConfig:
 class _Inbox:
     """What the callbacks receive: the latest world state, the peers' plans, who is alive.
 
-    A plan is decoded on the planner's thread, not the subscription's (`take_plans`): the
-    callback only notes its key, bytes and arrival time. Decoding on a thread woken for each
-    plan cost about 90 µs of CPU a plan, a batch on the planner's thread about 12 µs (the
-    same decode, with the caches warm), and at 50 drones on a 2-core PC that difference is a
-    seventh of the machine (docs/benchmarks.md). Every plan is still checked, counted if bad
-    and timed at its arrival; the planner files them before each update, so none waits longer
-    than one planning period. Lockstep, which waits for each round's plans, files them as
-    they arrive.
+    In the free clock a plan is decoded on the planner's thread, not the subscription's
+    (`take_plans`): the callback only notes its key, bytes and arrival time. The same decode
+    on a thread woken for each plan cost the receiving process 138 µs of CPU a plan against 96
+    µs filed in a batch (68 µs for Zenoh alone; `benchmarks/bus.py`, docs/benchmarks.md), and
+    at 50 drones on 2 cores the machine had none to spare. Every plan is still checked, counted
+    if bad and timed at its arrival; the planner files them each time round its loop, so none
+    waits longer than one planning period. Lockstep, which waits for each round's plans, files
+    them as they arrive.
     """
 
     KEEP_TICKS = 3  # the rounds of this many ticks, the newest included, are kept (lockstep)
@@ -193,15 +193,21 @@ class _Inbox:
         item = (str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), time.monotonic())
         if self.rounds:  # lockstep waits for each round's plans
             self._file(*item)
-        else:
-            self.pending.append(item)
+            return
+        if len(self.pending) == self.PENDING:  # the oldest goes unread: say so
+            self.bad.add("overflow", item[0], f"over {self.PENDING} plans not yet filed")
+        self.pending.append(item)
 
     def take_plans(self) -> dict[str, Plan]:
         """Files the plans received since the last call (decoded, checked, timed); returns the
         latest plan of each peer."""
         pending = self.pending
         for _ in range(len(pending)):  # those here now: a flood cannot keep the planner here
-            self._file(*pending.popleft())
+            item = pending.popleft()
+            try:
+                self._file(*item)
+            except Exception:  # as `guarded` on a callback: drop this one, file the next
+                log.exception("plans: filing a plan on %s failed; it is dropped", item[0])
         with self.cond:
             return dict(self.latest)
 
@@ -335,9 +341,8 @@ class Neighbourhood:
     Plans are published in the coarse cell of their drone's position (`keys.cell_of`, cells as
     wide as `reach_m`); this agent subscribes to its own cell and the eight around it, which hold
     every drone within reach, and moves them as it flies. The router filters the rest: far plans
-    never reach the process. Each plan is decoded as it arrives, by the subscription's own
-    thread (`guarded`): no queue of ours and one thread hand-off, so a plan is as fresh as the
-    bus delivered it.
+    never reach the process. The subscriptions' threads (`guarded`) only note each plan and its
+    arrival; the planner files them (`_Inbox.take_plans`).
     """
 
     def __init__(self, session, handle, size_m: float) -> None:
@@ -623,8 +628,9 @@ class AgentNode:
         import zenoh
 
         s = self.session
-        # Every message is decoded and stored as it arrives, by its subscription's thread: the
-        # inbox keeps the newest state and plans, so nothing queues (`guarded`).
+        # Each subscription has its own thread (`guarded`). The state is decoded there as it
+        # arrives and the inbox keeps the newest; free-clock plans are only noted there and
+        # filed by the planner (`_Inbox.take_plans`), lockstep's are filed on arrival.
         s.declare_subscriber(keys.WORLD_STATE, guarded(self.inbox.on_state, log, "states"))
         if self.map.clock == "lockstep":  # every plan of every round: the exact, Jacobi order
             s.declare_subscriber(
@@ -644,6 +650,7 @@ class AgentNode:
         self.status_pub = s.declare_publisher(keys.status(self.id), encoding="application/msgpack")
         s.declare_queryable(keys.agent_cmd(self.id), CommandHandler(self).on_query)
         self.warm_up()
+        self.inbox.take_plans()  # what came during the warm-up, before the first update
         # The token goes last: whoever sees it alive can rely on the subscriptions above, and
         # on an agent that plans at once (its kernels are compiled).
         self.token = s.liveliness().declare_token(keys.alive(self.id))

@@ -14,8 +14,10 @@
    listening to its neighbourhood does, and reports the CPU time of the whole process (every
    thread, Zenoh's included) per plan. *Ours* is the agent's inbox in the free clock: the
    callback notes each plan and a planner thread files the batch (decode, check, time) every
-   0.2 s. *Filed on arrival* is the same inbox decoding on each subscription's thread, as
-   lockstep does (and the free clock did). *Raw* only reads the bytes. Alternating blocks.
+   0.2 s, as an agent at one update per world step does (one at 50 updates/s files smaller
+   batches). *Filed on arrival* is the same inbox decoding on each subscription's thread, as
+   lockstep does (the free clock did so too, without the rounds' bookkeeping). *Raw* only
+   reads the bytes. Alternating blocks.
 3. **The running system.** The world and N agent processes (free clock) on the same router for
    a while; every agent reports in its status the latency of the peer plans it received in
    the last 5 s and its rates, and /proc gives each agent's CPU share and memory. N = 5 in an open

@@ -199,6 +199,19 @@ def test_free_clock_plans_are_filed_by_the_planner_all_checked_and_timed_at_thei
     assert "cf2" not in inbox.take_plans() and bad.snapshot()["wrong-sender"] == 1
 
 
+def test_free_clock_plans_past_the_pending_bound_are_counted_not_dropped_silently():
+    """The planner files the pending plans each time round its loop; if it could not for
+    long (a warm-up on a cold cache), the oldest go unread, and each is counted."""
+    bad = BadMessages(logging.getLogger("test"))
+    inbox = _Inbox("cf2", 20, bad)
+    inbox.PENDING = 8
+    inbox.pending = type(inbox.pending)(maxlen=8)
+    for seq in range(11):
+        inbox.on_plan(_sample(valid_plan(seq=seq, stamp_ns=time.time_ns())))
+    assert bad.snapshot() == {"overflow": 3}
+    assert inbox.take_plans()["cf1"].seq == 10 and len(inbox.latency_ms) == 8
+
+
 def test_updates_at_the_publication_rate_all_publish_however_they_drift_against_the_ticks():
     """Publication slots counted per world tick lost a plan whenever three updates fell in one
     tick and one in the next: twenty agents at two updates a step published 8.7 plans/s."""
