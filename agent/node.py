@@ -916,8 +916,8 @@ class AgentNode:
             if st is None:
                 break
             # Every plan received is filed (checked, counted if bad) each time round, whatever
-            # the mode: the planner's own copy is taken just before its update.
-            self.inbox.take_plans()
+            # the mode; the free clock's update plans against these.
+            plans = self.inbox.take_plans()
             if st.done:
                 self.state_name = "stopped"
                 self.publish_status()
@@ -961,7 +961,6 @@ class AgentNode:
                 last_tick = t
             else:
                 t_start, cpu_start, wall_start = time.monotonic(), time.thread_time(), time.time()
-                plans = self.inbox.take_plans()
                 with self.inbox.cond:
                     alive = set(self.inbox.alive)
                 self._update(x, self._peer_array(st_pos, plans, t, alive), rng)

@@ -165,7 +165,6 @@ def liveliness_change(sample) -> tuple[str, bool] | None:
     """``(agent id, alive)`` from a liveliness sample, or None if the key is not an agent's."""
     import zenoh
 
-
     try:
         agent = keys.agent_of(str(sample.key_expr))
     except InvalidAgentIdError:
@@ -180,7 +179,6 @@ def answer_command(query, key: str, responder: str, bad: BadMessages, handle):
     Returns:
         The ack sent.
     """
-
     with query:
         try:
             cmd = decode(
@@ -217,7 +215,6 @@ def fetch_world_map(
     Raises:
         WorldMapUnavailableError: no valid map within ``timeout_s`` (or ``stop`` was set).
     """
-
     t0 = time.monotonic()
     next_note = t0 + 5.0
     last_error = ""
