@@ -190,7 +190,8 @@ class _Inbox:
             self.cond.notify_all()
 
     def on_plan(self, sample) -> None:
-        item = (str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), time.monotonic())
+        arrived_ns, arrived_s = time.time_ns(), time.monotonic()  # first: the arrival's time
+        item = (str(sample.key_expr), sample.payload.to_bytes(), arrived_ns, arrived_s)
         if self.rounds:  # lockstep waits for each round's plans
             self._file(*item)
             return

@@ -5,9 +5,13 @@
     python benchmarks/bus.py --quick    # shorter runs
 
 1. **Plan latency, ours against raw Zenoh.** Two processes on loopback, both clients of a
-   router, as in a launch. One publishes a plan every 2 ms; the other receives it. *Ours* builds a
-   `Plan` (H = 20), encodes it with msgspec, and the receiver decodes and validates it (shape,
-   dtype, finiteness) and reads its arrays. *Raw* sends the same number of bytes and the
+   router, as in a launch. One publishes a plan every 2 ms; the other receives it. The
+   publisher stamps the time, then builds a `Plan` (H = 20) and encodes it with msgspec. *Ours*
+   receives it with the agent's own inbox in the free clock (the subscription notes the plan
+   and its arrival, a planner thread files, decodes and checks them every 20 ms) and takes the
+   latency the inbox records, the one every agent's status reports. *Decoded* times each plan
+   once it is decoded and validated (shape, dtype, finiteness) and its arrays read on the
+   subscription's thread, as lockstep files them. *Raw* sends the same number of bytes and the
    receiver only reads them. Alternating blocks, one run; the table gives p50 and p99 of each.
 2. **Receiving a plan: the CPU it costs.** One process publishes real plans from 20 senders in
    9 cells (400 plans/s in all); another receives them on 9 subscriptions, as an agent
@@ -65,7 +69,8 @@ def _env() -> dict[str, str]:
 
 
 def publisher(endpoint: str, mode: str, count: int, period_s: float) -> None:
-    """Child process: publish ``count`` messages on ``ibr/bench/<mode>``."""
+    """Child process: publish ``count`` messages on ``_pair_key(mode)``: plans, or raw bytes as
+    many."""
     rng = np.random.default_rng(0)
     acts, pos = rng.normal(size=(H, 3)), rng.normal(size=(H, 3))
     size = len(
@@ -84,11 +89,11 @@ def publisher(endpoint: str, mode: str, count: int, period_s: float) -> None:
         )
     )
     with open_session(BusConfig(connect=(endpoint,))) as s:
-        pub = s.declare_publisher(f"ibr/bench/{mode}", express=True)
+        pub = s.declare_publisher(_pair_key(mode), express=True)
         time.sleep(1.0)  # let the subscriber's declaration arrive
         for i in range(count):
             t = time.time_ns()
-            if mode == "ours":
+            if mode != "raw":
                 payload = encode(
                     Plan(
                         agent_id="cf1",
@@ -109,13 +114,30 @@ def publisher(endpoint: str, mode: str, count: int, period_s: float) -> None:
             time.sleep(period_s)
 
 
+PAIR_MODES = ("ours", "decoded", "raw")
+
+
+def _pair_key(mode: str) -> str:
+    return "ibr/bench/raw" if mode == "raw" else keys.plan("cf1", f"c{PAIR_MODES.index(mode)}_0")
+
+
 def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
+    """The latencies [ms] of ``count`` messages from a publisher process, in ``mode``: *ours*
+    the agent's inbox (free clock), timed as it times them; *decoded* timed once decoded and
+    checked on the subscription's thread; *raw* the bytes' stamp on arrival."""
+    import logging
+
+    from agent.node import _Inbox
+    from bus_schemas.process import BadMessages, guarded
+
+    log = logging.getLogger("bench")
     lat: list[float] = []
-    done = threading.Event()
+    done, stop = threading.Event(), threading.Event()
+    inbox = _Inbox("bench", H, BadMessages(log))
 
     def on_sample(sample) -> None:
         data = sample.payload.to_bytes()
-        if mode == "ours":
+        if mode == "decoded":
             try:
                 p = decode(data, Plan, key=str(sample.key_expr), horizon=H)
             except SchemaError:
@@ -129,13 +151,27 @@ def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
         if len(lat) >= count:
             done.set()
 
+    def planner() -> None:  # an agent at 50 updates/s files what came every 20 ms
+        while not stop.wait(0.02):
+            inbox.take_plans()
+            if len(inbox.latency_ms) >= count:
+                done.set()
+
+    callback = guarded(inbox.on_plan, log, "plans") if mode == "ours" else on_sample
     with open_session(BusConfig(connect=(endpoint,))) as s:
-        s.declare_subscriber(f"ibr/bench/{mode}", on_sample)
+        s.declare_subscriber(_pair_key(mode), callback)
+        if mode == "ours":
+            threading.Thread(target=planner, daemon=True).start()
         child = subprocess.Popen(
             [sys.executable, __file__, "--publisher", endpoint, mode, str(count)], env=_env()
         )
         done.wait(timeout=60 + count * 0.01)
+        stop.set()
         child.wait(timeout=30)
+    if mode == "ours":
+        if inbox.bad.total:
+            raise SystemExit(f"pair: {inbox.bad.snapshot()} bad plans")
+        return np.array([ms for _, ms in inbox.latency_ms])
     return np.array(lat)
 
 
@@ -435,10 +471,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     count, blocks, seconds = (500, 2, 5.0) if args.quick else (2000, 3, 15.0)
     ep = free_endpoint()
-    lat = {"ours": [], "raw": []}
+    lat: dict[str, list[np.ndarray]] = {m: [] for m in PAIR_MODES}
     with open_session(router_config(ep)):
         for _ in range(blocks):
-            for mode in ("ours", "raw"):
+            for mode in PAIR_MODES:
                 lat[mode].append(measure_latency(ep, mode, count))
     pair = {}
     for mode, parts in lat.items():
@@ -448,8 +484,10 @@ def main(argv: list[str] | None = None) -> int:
             "p50_ms": round(float(np.percentile(a, 50)), 3),
             "p99_ms": round(float(np.percentile(a, 99)), 3),
         }
-    pair["ratio_p50"] = round(pair["ours"]["p50_ms"] / pair["raw"]["p50_ms"], 2)
-    pair["ratio_p99"] = round(pair["ours"]["p99_ms"] / pair["raw"]["p99_ms"], 2)
+    for name, mode in (("", "ours"), ("decoded_", "decoded")):
+        for q in ("p50", "p99"):
+            ratio = pair[mode][f"{q}_ms"] / pair["raw"][f"{q}_ms"]
+            pair[f"ratio_{name}{q}"] = round(ratio, 2)
     with open_session(router_config(ep)):
         receive = measure_receive(ep, seconds, blocks)
     sizes = [int(x) for x in args.agents.split(",")]
@@ -459,10 +497,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    print("plan latency between two processes through the router (publish -> decoded)")
-    for label, m in (("ours (msgspec Plan, validated)", "ours"), ("raw bytes, same size", "raw")):
+    print("plan latency between two processes through the router (built -> received)")
+    for label, m in (
+        ("ours (the agent's inbox)", "ours"),
+        ("decoded and checked on arrival", "decoded"),
+        ("raw bytes, same size", "raw"),
+    ):
         print(f"  {label:<31} p50 {pair[m]['p50_ms']:.3f} ms  p99 {pair[m]['p99_ms']:.3f} ms")
     print(f"  {'ratio ours/raw':<31} p50 {pair['ratio_p50']:.2f}x     p99 {pair['ratio_p99']:.2f}x")
+    print(
+        f"  {'ratio decoded/raw':<31} p50 {pair['ratio_decoded_p50']:.2f}x     "
+        f"p99 {pair['ratio_decoded_p99']:.2f}x"
+    )
     print(f"\nCPU per plan received ({RECEIVE_RATE:.0f} plans/s on 9 subscriptions, whole process)")
     for label, m in (
         ("ours (filed by the planner)", "ours"),
