@@ -32,7 +32,7 @@ import threading
 import time
 import tomllib
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -388,6 +388,13 @@ class PlanningRate:
     probe had congested everyone's plans. It stays within [one per step, ``max_hz``]
     (``max_hz`` alone if it is less than one per step).
 
+    A step up must also leave the host room (``host``, `host_cpu_s`): agents on one machine
+    share its cores and see the same signals, so a step up is taken only if, had every process
+    on the machine scaled its load by the same factor (two steps where there was one: twice),
+    the period's idle share would still be `RESERVE` or more. At 50 agents on two cores the
+    queues grew when the team stepped up on a machine a quarter idle, before either signal
+    above saw it. A step that does not fit waits, clear, until it does.
+
     Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
     are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
     that agents share, with their update times spread over the period (`wait_s`), keep the load
@@ -403,11 +410,22 @@ class PlanningRate:
     BASE = 2  # updates per world step to come back to: peers get two plans a step
     HOLD = 8  # periods a step up must last to count as held
     MAX_BACKOFF = 16  # a step up that did not hold doubles the wait for the next, up to this
+    RESERVE = 0.2  # the host's idle share a step up must leave, had every process scaled alike
 
-    def __init__(self, max_hz: float, dt_s: float, phase: float = 0.0) -> None:
+    def __init__(
+        self,
+        max_hz: float,
+        dt_s: float,
+        phase: float = 0.0,
+        host: Callable[[], tuple[float, float]] | None = None,
+    ) -> None:
         """``max_hz``: the cap (0: none); ``dt_s``: the world step; ``phase`` in [0, 1): where
-        in each period this agent's updates fall (`wait_s`)."""
+        in each period this agent's updates fall (`wait_s`); ``host``: the host's idle and total
+        CPU seconds so far (`host_cpu_s`), or None to step up without looking at the host."""
         self.dt_s = dt_s
+        self.host = host
+        self._host_at = host() if host is not None else None
+        self.idle: float | None = None  # the host's idle share in the last period
         self.max_hz = max_hz if max_hz > 0 else 1000.0
         self.max_steps = max(1, int(self.max_hz * dt_s + 1e-9))
         self.steps = 1  # updates per world step: the least, until a clear period says more
@@ -439,6 +457,11 @@ class PlanningRate:
         self._delays.extend(delays_ms)
         if now - self._since < self.PERIOD_S:
             return
+        if self.host is not None:
+            idle, total = self.host()
+            d_idle, d_total = idle - self._host_at[0], total - self._host_at[1]
+            self._host_at = (idle, total)
+            self.idle = min(1.0, max(0.0, d_idle / d_total)) if d_total > 0 else self.idle
         starved = self._wall / max(self._cpu, 1e-6)
         d = sorted(self._delays)
         late = d[int(0.9 * (len(d) - 1))] if d else 0.0  # one outlier in a few does not count
@@ -459,15 +482,25 @@ class PlanningRate:
             if self._probe is not None:  # a step up that did not hold: probe half as often
                 self._backoff = min(self.MAX_BACKOFF, 2 * self._backoff)
             self.steps, self._streak, self._probe = max(1, self.steps - 1), 0, None
-        elif self._streak >= self._clear_needed():
+        elif self._streak >= self._clear_needed() and self._fits(self._next_steps()):
             if self._starting:  # doubling until the first congestion
-                self.steps = min(self.max_steps, 2 * self.steps)
+                self.steps = self._next_steps()
             else:
-                self.steps, self._probe = min(self.max_steps, self.steps + 1), self._period
+                self.steps, self._probe = self._next_steps(), self._period
             self._streak = 0
         if self._probe is not None and self._period - self._probe >= self.HOLD:
             self._backoff, self._probe = 1, None  # the step up held
         self._since, self._wall, self._cpu, self._delays = now, 0.0, 0.0, []
+
+    def _next_steps(self) -> int:
+        """The steps a step up goes to: twice as many in the slow start, one more after."""
+        return min(self.max_steps, 2 * self.steps if self._starting else self.steps + 1)
+
+    def _fits(self, steps: int) -> bool:
+        """Whether the host keeps `RESERVE` idle if every process's load grew as ours would."""
+        if self.idle is None or steps <= self.steps:
+            return True
+        return 1.0 - (1.0 - self.idle) * steps / self.steps >= self.RESERVE
 
     def _clear_needed(self) -> int:
         """Clear periods in a row that take a step up now."""
@@ -484,6 +517,19 @@ class PlanningRate:
         more than one and a half periods, even if the wall clock steps back in between."""
         k = round((started + 1.0 / self.hz) * self.hz - self.phase)
         return min(1.5 / self.hz, max(0.0, (k + self.phase) / self.hz - now))
+
+
+def host_cpu_s() -> tuple[float, float]:
+    """The idle and the total CPU seconds of this host since boot, all cores summed (psutil):
+    what `PlanningRate` reads the machine's headroom from. Time stolen by a hypervisor counts
+    as busy; I/O wait as idle."""
+    import psutil
+
+    t = psutil.cpu_times()
+    idle = t.idle + getattr(t, "iowait", 0.0)
+    # Linux counts a guest's time in user (and nice) too.
+    total = sum(t) - getattr(t, "guest", 0.0) - getattr(t, "guest_nice", 0.0)
+    return idle, total
 
 
 class PublicationBudget:
@@ -557,7 +603,7 @@ class AgentNode:
         self._windows = threading.Lock()  # pruning the status's windows
         # Phases spread over the team in the map's order (`PlanningRate.wait_s`).
         phase = self.order.index(self.id) / len(self.order) if self.id in self.order else 0.0
-        self.rate = PlanningRate(cfg.max_rate_hz, world.dt_s, phase)
+        self.rate = PlanningRate(cfg.max_rate_hz, world.dt_s, phase, host=host_cpu_s)
         self.position: np.ndarray | None = None
         self.state_stamp_ns = 0  # wall-clock stamp of the state the plans start from
         self._positions_cache: tuple | None = None  # (state, positions by id, ids, (N, 3))

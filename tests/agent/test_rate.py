@@ -226,3 +226,53 @@ def test_updates_at_the_publication_rate_all_publish_however_they_drift_against_
         published += fast.take(t)
     assert abs(published / t - 10.0) < 0.2, "faster updates publish at the rate, no more"
     assert fast.take(t + 5.0) and fast.take(t + 5.01) is False, "after a pause: one at once"
+
+
+class _Host:
+    """A host whose idle share each period is `share`: (idle, total) CPU seconds so far, one
+    second more each call (`PlanningRate` reads it once a period)."""
+
+    def __init__(self, share: float) -> None:
+        self.share, self.idle, self.total = share, 0.0, 0.0
+
+    def __call__(self) -> tuple[float, float]:
+        self.idle, self.total = self.idle + self.share, self.total + 1.0
+        return self.idle, self.total
+
+
+def test_a_step_up_waits_until_the_host_could_afford_every_process_taking_it():
+    """Fifty agents on two cores see the same clear signals: had they all doubled on a machine
+    a third idle, the queues would grow before any signal said so."""
+    host = _Host(0.3)
+    rate = PlanningRate(max_hz=50.0, dt_s=DT, host=host)
+    rate.observe(0.0, 0.0, [], now=0.0)
+    t = _periods(rate, 6, 0.0)
+    assert rate.hz == 5.0, "clear, but twice the load would leave the host no idle share"
+    host.share = 0.65  # twice the load leaves 30% idle: more than the reserve
+    t = _periods(rate, 1, t)
+    assert rate.hz == 10.0, "the step that waited is taken once it fits, clear periods kept"
+    host.share = 0.5
+    t = _periods(rate, 6, t)
+    assert rate.hz == 10.0, "doubling from half idle would fill the host"
+    host.share = 0.75
+    t = _periods(rate, 2, t)
+    assert rate.hz == 20.0
+    t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
+    assert rate.hz == 10.0, "congestion ends the slow start"
+    host.share = 0.3  # after it, a step is one more: x1.5 here
+    t = _periods(rate, 12, t)
+    assert rate.hz == 10.0
+    host.share = 0.5  # 1 - 0.5 * 1.5 = 25% idle left
+    _periods(rate, 1, t)
+    assert rate.hz == 15.0
+    assert rate.idle == 0.5, "the share it judged by"
+
+
+def test_the_host_reading_is_the_machine_s_idle_and_total_cpu_seconds():
+    from agent.node import host_cpu_s
+
+    idle0, total0 = host_cpu_s()
+    time.sleep(0.2)
+    idle1, total1 = host_cpu_s()
+    assert 0.0 <= idle0 <= total0 and total1 > total0, "seconds since boot, growing"
+    assert -1e-6 <= idle1 - idle0 <= total1 - total0 + 1e-6, "sums of clock ticks, rounded"
