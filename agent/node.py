@@ -209,6 +209,10 @@ class _Inbox:
                 self._file(*item)
             except Exception:  # as `guarded` on a callback: drop this one, file the next
                 log.exception("plans: filing a plan on %s failed; it is dropped", item[0])
+            # Let a subscription's thread note a plan now rather than after the whole batch:
+            # without it a plan arriving during a filing waited for the GIL until the batch was
+            # done, and the pair benchmark's p99 was 1.3-1.5x that of only noting the plans.
+            time.sleep(0)
         with self.cond:
             return dict(self.latest)
 
@@ -391,9 +395,10 @@ class PlanningRate:
     A step up must also leave the host room (``host``, `host_cpu_s`): agents on one machine
     share its cores and see the same signals, so a step up is taken only if, had every process
     on the machine scaled its load by the same factor (two steps where there was one: twice),
-    the period's idle share would still be `RESERVE` or more. At 50 agents on two cores the
-    queues grew when the team stepped up on a machine a quarter idle, before either signal
-    above saw it. A step that does not fit waits, clear, until it does.
+    the period's idle share would still be `RESERVE` or more; the slow start doubles only as far
+    as that. At 50 agents on two cores the queues grew when the team stepped up on a machine a
+    quarter idle, before either signal above saw it. A step that does not fit waits, clear,
+    until it does.
 
     Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
     are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
@@ -482,25 +487,24 @@ class PlanningRate:
             if self._probe is not None:  # a step up that did not hold: probe half as often
                 self._backoff = min(self.MAX_BACKOFF, 2 * self._backoff)
             self.steps, self._streak, self._probe = max(1, self.steps - 1), 0, None
-        elif self._streak >= self._clear_needed() and self._fits(self._next_steps()):
+        elif self._streak >= self._clear_needed() and (up := self._step_up()) > self.steps:
             if self._starting:  # doubling until the first congestion
-                self.steps = self._next_steps()
+                self.steps = up
             else:
-                self.steps, self._probe = self._next_steps(), self._period
+                self.steps, self._probe = up, self._period
             self._streak = 0
         if self._probe is not None and self._period - self._probe >= self.HOLD:
             self._backoff, self._probe = 1, None  # the step up held
         self._since, self._wall, self._cpu, self._delays = now, 0.0, 0.0, []
 
-    def _next_steps(self) -> int:
-        """The steps a step up goes to: twice as many in the slow start, one more after."""
-        return min(self.max_steps, 2 * self.steps if self._starting else self.steps + 1)
-
-    def _fits(self, steps: int) -> bool:
-        """Whether the host keeps `RESERVE` idle if every process's load grew as ours would."""
-        if self.idle is None or steps <= self.steps:
-            return True
-        return 1.0 - (1.0 - self.idle) * steps / self.steps >= self.RESERVE
+    def _step_up(self) -> int:
+        """The steps a step up goes to: one more, or in the slow start up to twice as many, as
+        many as the host has room for (`RESERVE`); ``steps`` itself if even one more has not."""
+        top = min(self.max_steps, 2 * self.steps if self._starting else self.steps + 1)
+        if self.idle is None:
+            return top
+        room = (1.0 - self.RESERVE) / max(1.0 - self.idle, 1e-9)  # the load could grow by this
+        return max(self.steps, min(top, int(self.steps * room + 1e-9)))
 
     def _clear_needed(self) -> int:
         """Clear periods in a row that take a step up now."""

@@ -251,20 +251,20 @@ def test_a_step_up_waits_until_the_host_could_afford_every_process_taking_it():
     host.share = 0.65  # twice the load leaves 30% idle: more than the reserve
     t = _periods(rate, 1, t)
     assert rate.hz == 10.0, "the step that waited is taken once it fits, clear periods kept"
-    host.share = 0.5
-    t = _periods(rate, 6, t)
-    assert rate.hz == 10.0, "doubling from half idle would fill the host"
+    host.share = 0.5  # room for 1.6 times the load: three steps where there were two
+    t = _periods(rate, 2, t)
+    assert rate.hz == 15.0, "the slow start doubles only as far as the host has room"
     host.share = 0.75
     t = _periods(rate, 2, t)
-    assert rate.hz == 20.0
+    assert rate.hz == 30.0
     t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
-    assert rate.hz == 10.0, "congestion ends the slow start"
-    host.share = 0.3  # after it, a step is one more: x1.5 here
+    assert rate.hz == 15.0, "congestion ends the slow start"
+    host.share = 0.3  # after it, a step is one more: x4/3 here
     t = _periods(rate, 12, t)
-    assert rate.hz == 10.0
-    host.share = 0.5  # 1 - 0.5 * 1.5 = 25% idle left
-    _periods(rate, 1, t)
     assert rate.hz == 15.0
+    host.share = 0.5  # 1 - 0.5 * 4/3 = 33% idle left
+    _periods(rate, 4, t)
+    assert rate.hz == 20.0
     assert rate.idle == 0.5, "the share it judged by"
 
 
