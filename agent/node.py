@@ -209,10 +209,6 @@ class _Inbox:
                 self._file(*item)
             except Exception:  # as `guarded` on a callback: drop this one, file the next
                 log.exception("plans: filing a plan on %s failed; it is dropped", item[0])
-            # Let a subscription's thread note a plan now rather than after the whole batch:
-            # without it a plan arriving during a filing waited for the GIL until the batch was
-            # done, and the pair benchmark's p99 was 1.3-1.5x that of only noting the plans.
-            time.sleep(0)
         with self.cond:
             return dict(self.latest)
 
@@ -394,11 +390,15 @@ class PlanningRate:
 
     A step up must also leave the host room (``host``, `host_cpu_s`): agents on one machine
     share its cores and see the same signals, so a step up is taken only if, had every process
-    on the machine scaled its load by the same factor (two steps where there was one: twice),
-    the period's idle share would still be `RESERVE` or more; the slow start doubles only as far
-    as that. At 50 agents on two cores the queues grew when the team stepped up on a machine a
-    quarter idle, before either signal above saw it. A step that does not fit waits, clear,
-    until it does.
+    on the machine grown its load as this one would (its updates' share of its CPU scaled by
+    the step, two where there was one: twice; the rest, the plans and states it receives, the
+    same), the period's idle share would still be `RESERVE` or more. A doubling that does not
+    fit ends the slow start; a step that does not fit waits, clear, until it does. At 50 agents
+    on two cores the updates were a quarter of an agent's CPU, and the team had stepped up to
+    two updates a world step on a machine a quarter idle; when the drones then met in the
+    middle, what each received grew and the queues with it, before either signal above could
+    say so. The reserve is that margin: at one update per step the machine went from 40-50%
+    idle to 14-24% as the crossing densified (docs/benchmarks.md).
 
     Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
     are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
@@ -415,22 +415,24 @@ class PlanningRate:
     BASE = 2  # updates per world step to come back to: peers get two plans a step
     HOLD = 8  # periods a step up must last to count as held
     MAX_BACKOFF = 16  # a step up that did not hold doubles the wait for the next, up to this
-    RESERVE = 0.2  # the host's idle share a step up must leave, had every process scaled alike
+    RESERVE = 0.4  # the host's idle share a step up must leave, had every process scaled alike
 
     def __init__(
         self,
         max_hz: float,
         dt_s: float,
         phase: float = 0.0,
-        host: Callable[[], tuple[float, float]] | None = None,
+        host: Callable[[], tuple[float, float, float]] | None = None,
     ) -> None:
         """``max_hz``: the cap (0: none); ``dt_s``: the world step; ``phase`` in [0, 1): where
         in each period this agent's updates fall (`wait_s`); ``host``: the host's idle and total
-        CPU seconds so far (`host_cpu_s`), or None to step up without looking at the host."""
+        CPU seconds so far and this process's (`host_cpu_s`), or None to step up without
+        looking at the host."""
         self.dt_s = dt_s
         self.host = host
         self._host_at = host() if host is not None else None
         self.idle: float | None = None  # the host's idle share in the last period
+        self.scaling = 1.0  # the share of this process's CPU its updates took, last period
         self.max_hz = max_hz if max_hz > 0 else 1000.0
         self.max_steps = max(1, int(self.max_hz * dt_s + 1e-9))
         self.steps = 1  # updates per world step: the least, until a clear period says more
@@ -463,10 +465,13 @@ class PlanningRate:
         if now - self._since < self.PERIOD_S:
             return
         if self.host is not None:
-            idle, total = self.host()
-            d_idle, d_total = idle - self._host_at[0], total - self._host_at[1]
-            self._host_at = (idle, total)
-            self.idle = min(1.0, max(0.0, d_idle / d_total)) if d_total > 0 else self.idle
+            at = self.host()
+            d_idle, d_total, d_own = (a - b for a, b in zip(at, self._host_at, strict=True))
+            self._host_at = at
+            if d_total > 0:
+                self.idle = min(1.0, max(0.0, d_idle / d_total))
+            if d_own > 0:
+                self.scaling = min(1.0, self._cpu / d_own)
         starved = self._wall / max(self._cpu, 1e-6)
         d = sorted(self._delays)
         late = d[int(0.9 * (len(d) - 1))] if d else 0.0  # one outlier in a few does not count
@@ -498,13 +503,18 @@ class PlanningRate:
         self._since, self._wall, self._cpu, self._delays = now, 0.0, 0.0, []
 
     def _step_up(self) -> int:
-        """The steps a step up goes to: one more, or in the slow start up to twice as many, as
-        many as the host has room for (`RESERVE`); ``steps`` itself if even one more has not."""
-        top = min(self.max_steps, 2 * self.steps if self._starting else self.steps + 1)
-        if self.idle is None:
-            return top
-        room = (1.0 - self.RESERVE) / max(1.0 - self.idle, 1e-9)  # the load could grow by this
-        return max(self.steps, min(top, int(self.steps * room + 1e-9)))
+        """The steps a step up goes to: twice as many in the slow start, one more after, if the
+        host has room for it (`RESERVE`); else ``steps`` itself. A doubling without room ends
+        the slow start, as congestion would, without the halving: the team goes on one step
+        at a time, every agent to the same few rates (partial doublings scattered them)."""
+        up = min(self.max_steps, 2 * self.steps if self._starting else self.steps + 1)
+        if self.idle is None or up == self.steps:
+            return up
+        grows = 1.0 + self.scaling * (up / self.steps - 1.0)  # only the updates scale
+        fits = 1.0 - (1.0 - self.idle) * grows >= self.RESERVE
+        if not fits and self._starting:
+            self._starting = False
+        return up if fits else self.steps
 
     def _clear_needed(self) -> int:
         """Clear periods in a row that take a step up now."""
@@ -523,17 +533,17 @@ class PlanningRate:
         return min(1.5 / self.hz, max(0.0, (k + self.phase) / self.hz - now))
 
 
-def host_cpu_s() -> tuple[float, float]:
-    """The idle and the total CPU seconds of this host since boot, all cores summed (psutil):
-    what `PlanningRate` reads the machine's headroom from. Time stolen by a hypervisor counts
-    as busy; I/O wait as idle."""
+def host_cpu_s() -> tuple[float, float, float]:
+    """The idle and the total CPU seconds of this host since boot, all cores summed (psutil),
+    and this process's CPU seconds: what `PlanningRate` reads the machine's headroom from.
+    Time stolen by a hypervisor counts as busy; I/O wait as idle."""
     import psutil
 
     t = psutil.cpu_times()
     idle = t.idle + getattr(t, "iowait", 0.0)
     # Linux counts a guest's time in user (and nice) too.
     total = sum(t) - getattr(t, "guest", 0.0) - getattr(t, "guest_nice", 0.0)
-    return idle, total
+    return idle, total, time.process_time()
 
 
 class PublicationBudget:

@@ -229,15 +229,18 @@ def test_updates_at_the_publication_rate_all_publish_however_they_drift_against_
 
 
 class _Host:
-    """A host whose idle share each period is `share`: (idle, total) CPU seconds so far, one
-    second more each call (`PlanningRate` reads it once a period)."""
+    """A host whose idle share each period is `share`, with this process's updates a share
+    `scaling` of its CPU: (idle, total, own) CPU seconds so far, one second of the host's more
+    each call (`PlanningRate` reads it once a period; `_periods` feeds 10 ms of updates)."""
 
-    def __init__(self, share: float) -> None:
-        self.share, self.idle, self.total = share, 0.0, 0.0
+    def __init__(self, share: float, scaling: float = 1.0) -> None:
+        self.share, self.scaling = share, scaling
+        self.idle = self.total = self.own = 0.0
 
-    def __call__(self) -> tuple[float, float]:
+    def __call__(self) -> tuple[float, float, float]:
         self.idle, self.total = self.idle + self.share, self.total + 1.0
-        return self.idle, self.total
+        self.own += 0.01 / self.scaling
+        return self.idle, self.total, self.own
 
 
 def test_a_step_up_waits_until_the_host_could_afford_every_process_taking_it():
@@ -248,31 +251,32 @@ def test_a_step_up_waits_until_the_host_could_afford_every_process_taking_it():
     rate.observe(0.0, 0.0, [], now=0.0)
     t = _periods(rate, 6, 0.0)
     assert rate.hz == 5.0, "clear, but twice the load would leave the host no idle share"
-    host.share = 0.65  # twice the load leaves 30% idle: more than the reserve
+    host.share = 0.75  # twice the load leaves 50% idle: more than the reserve
     t = _periods(rate, 1, t)
     assert rate.hz == 10.0, "the step that waited is taken once it fits, clear periods kept"
-    host.share = 0.5  # room for 1.6 times the load: three steps where there were two
-    t = _periods(rate, 2, t)
-    assert rate.hz == 15.0, "the slow start doubles only as far as the host has room"
-    host.share = 0.75
-    t = _periods(rate, 2, t)
-    assert rate.hz == 30.0
-    t = _periods(rate, 1, t, late_ms=PlanningRate.LATE_MS * 2)
-    assert rate.hz == 15.0, "congestion ends the slow start"
-    host.share = 0.3  # after it, a step is one more: x4/3 here
+    host.share = 0.62
+    t = _periods(rate, 3, t)
+    assert rate.hz == 10.0, "a doubling from 62% idle leaves 24%: no, and the slow start ends"
+    t = _periods(rate, 1, t)  # a step is one more now, after four clear periods
+    assert rate.hz == 15.0, "x1.5 from 62% idle leaves 43%"
+    assert abs(rate.idle - 0.62) < 1e-9, "the share it judged by"
+    host.share = 0.5
     t = _periods(rate, 12, t)
-    assert rate.hz == 15.0
-    host.share = 0.5  # 1 - 0.5 * 4/3 = 33% idle left
-    _periods(rate, 4, t)
-    assert rate.hz == 20.0
-    assert rate.idle == 0.5, "the share it judged by"
+    assert rate.hz == 15.0, "x4/3 from half idle leaves a third"
+    host.scaling = 0.25  # the updates are a quarter of the process's CPU: the rest stays
+    _periods(rate, 1, t)
+    assert rate.hz == 20.0, "only the updates grow with the step: 1 - 0.5 * (1 + 0.25 / 3)"
+    assert abs(rate.scaling - 0.25) < 1e-9
 
 
 def test_the_host_reading_is_the_machine_s_idle_and_total_cpu_seconds():
     from agent.node import host_cpu_s
 
-    idle0, total0 = host_cpu_s()
-    time.sleep(0.2)
-    idle1, total1 = host_cpu_s()
+    idle0, total0, own0 = host_cpu_s()
+    t = time.process_time()
+    while time.process_time() - t < 0.2:  # busy: this process's CPU grows
+        pass
+    idle1, total1, own1 = host_cpu_s()
     assert 0.0 <= idle0 <= total0 and total1 > total0, "seconds since boot, growing"
     assert -1e-6 <= idle1 - idle0 <= total1 - total0 + 1e-6, "sums of clock ticks, rounded"
+    assert own1 - own0 >= 0.2, "this process's CPU seconds"

@@ -1,0 +1,229 @@
+"""The crossing, window by window: how fresh peer plans stay while N drones fly crossing-N.
+
+    python benchmarks/crossing.py                             # 50 agents, 90 s, this checkout
+    python benchmarks/crossing.py --agents 20 --json
+    python benchmarks/crossing.py --against HEAD~3 --runs 2   # alternated with another revision
+
+`benchmarks/bus.py` measures a running team for one window of a few seconds; the crossing's
+load changes as it goes (the drones meet in the middle, and every agent hears more peers), so
+this one follows it. The world and N agent processes (free clock, the agents' default rate
+cap) fly the shipped crossing-N scenario, lengthened so that it does not end, all clients of one
+router on loopback. Once every agent plans, every agent's status is sampled every 5 s for
+``--seconds``. Per window: the median agent's peer-plan p99 and the worst agent's, the plans/s
+of the slowest and of the median agent, their updates/s, and the host's idle and stolen CPU
+(/proc/stat: a window with stolen time is one in which the VM stalled). Per run: the median
+window, the worst window, the worst agent, and the windows over ``--goal-ms``.
+
+With ``--against REV`` the same runs of another git revision (exported with ``git archive``,
+run with its own code, on this checkout's scenario file) alternate with this checkout's, and
+the ratios of the median of their runs' median and worst windows are reported (ours / theirs).
+Linux only (/proc).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bus import crossing_file, free_endpoint  # noqa: E402
+
+from bus_schemas import keys  # noqa: E402
+from bus_schemas.messages import AgentStatus, SchemaError, decode  # noqa: E402
+from bus_schemas.session import open_session, router_config  # noqa: E402
+
+WINDOW_S = 5.0
+
+
+def _host_cpu() -> tuple[int, int, int]:
+    """(total, idle + iowait, steal) clock ticks of the host so far."""
+    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return sum(f[:8]), f[3] + f[4], f[7]
+
+
+def run(n: int, seconds: float, code: Path, scenario: Path, logs: Path) -> list[dict]:
+    """One run of the world and ``n`` agents from the code in ``code``; its windows."""
+    env = {
+        **os.environ,
+        "PYTHONUNBUFFERED": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+        "PYTHONPATH": str(code),
+    }
+    ep = free_endpoint()
+    statuses: dict[str, AgentStatus] = {}
+    lock = threading.Lock()
+
+    def on_status(sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
+        except SchemaError:
+            return
+        with lock:
+            statuses[st.agent_id] = st
+
+    def start(args: list[str], log: str) -> subprocess.Popen:
+        with open(logs / log, "w") as err:  # the child keeps its own descriptor
+            return subprocess.Popen(
+                [sys.executable, "-m", *args, "--scenario", str(scenario), "--connect", ep],
+                env=env,
+                cwd=code,  # `-m` looks here first: the code under test, not this checkout
+                stderr=err,
+            )
+
+    procs: list[subprocess.Popen] = []
+    windows: list[dict] = []
+    with open_session(router_config(ep)) as router:
+        router.declare_subscriber(keys.ALL_STATUS, on_status)
+        try:
+            procs.append(start(["sim_world.process"], "world.log"))
+            procs += [
+                start(["agent.node", "--id", f"cf{i + 1}"], f"cf{i + 1}.log") for i in range(n)
+            ]
+            deadline = time.monotonic() + 120 + 5 * n
+            while True:  # until every agent plans
+                with lock:
+                    if len(statuses) == n and all(s.plan_seq > 5 for s in statuses.values()):
+                        break
+                if time.monotonic() > deadline:
+                    raise SystemExit(f"only {len(statuses)} of {n} agents planned; logs in {logs}")
+                if any(p.poll() is not None for p in procs):
+                    raise SystemExit(f"a process exited before the team planned; logs in {logs}")
+                time.sleep(0.2)
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < seconds:
+                with lock:
+                    before = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.items()}
+                h0 = _host_cpu()
+                time.sleep(WINDOW_S)
+                h1 = _host_cpu()
+                with lock:
+                    snap = dict(statuses)
+                p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms]
+                plans = [
+                    (s.plan_seq - before[a][0]) / ((s.stamp_ns - before[a][1]) / 1e9)
+                    for a, s in snap.items()
+                    if a in before and s.stamp_ns > before[a][1]
+                ]
+                updates = [s.plan_rate_hz for s in snap.values()]
+                ticks = max(1, h1[0] - h0[0])
+                windows.append(
+                    {
+                        "p99_ms_median": float(np.median(p99)) if p99 else None,
+                        "p99_ms_max": float(np.max(p99)) if p99 else None,
+                        "plans_per_s_min": min(plans, default=0.0),
+                        "plans_per_s_median": float(np.median(plans)) if plans else 0.0,
+                        "updates_per_s_min": min(updates, default=0.0),
+                        "updates_per_s_median": float(np.median(updates)) if updates else 0.0,
+                        "idle_pct": 100 * (h1[1] - h0[1]) / ticks,
+                        "steal_pct": 100 * (h1[2] - h0[2]) / ticks,
+                    }
+                )
+        finally:
+            for p in procs:
+                p.terminate()
+            for p in procs:
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    return windows
+
+
+def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
+    """A run's median and worst window, its worst agent, and the windows over the goal."""
+    med = [w["p99_ms_median"] for w in windows if w["p99_ms_median"] is not None]
+    worst = [w["p99_ms_max"] for w in windows if w["p99_ms_max"] is not None]
+    return {
+        "code": code,
+        "windows": len(windows),
+        "median_window_p99_ms": round(float(np.median(med)), 1) if med else None,
+        "worst_window_p99_ms": round(max(med), 1) if med else None,
+        "worst_agent_p99_ms": round(max(worst), 1) if worst else None,
+        "windows_over_goal": sum(m > goal_ms for m in med),
+        "plans_per_s_min": round(min(w["plans_per_s_min"] for w in windows), 1),
+        "updates_per_s_median": round(
+            float(np.median([w["updates_per_s_median"] for w in windows])), 1
+        ),
+        "idle_pct_median": round(float(np.median([w["idle_pct"] for w in windows])), 1),
+        "steal_pct_max": round(max(w["steal_pct"] for w in windows), 1),
+        "per_window": [
+            {k: None if v is None else round(v, 1) for k, v in w.items()} for w in windows
+        ],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--agents", type=int, default=50, choices=(20, 50))
+    ap.add_argument("--seconds", type=float, default=90.0, help="sampled, after every agent plans")
+    ap.add_argument("--runs", type=int, default=1, help="of each version")
+    ap.add_argument("--against", metavar="REV", help="a git revision to alternate with")
+    ap.add_argument(
+        "--goal-ms", type=float, help="p99 goal (default: 20 ms at 20 agents, 50 at 50)"
+    )
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    goal = args.goal_ms or (20.0 if args.agents == 20 else 50.0)
+    runs: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_path = Path(tmp)
+        versions = [("this checkout", ROOT)]
+        if args.against:
+            theirs = tmp_path / "against"
+            theirs.mkdir()
+            archive = subprocess.run(
+                ["git", "-C", str(ROOT), "archive", args.against],
+                capture_output=True,
+                check=False,
+            )
+            if archive.returncode:
+                raise SystemExit(f"git archive {args.against}: {archive.stderr.decode().strip()}")
+            subprocess.run(["tar", "-x", "-C", str(theirs)], input=archive.stdout, check=True)
+            versions.append((args.against, theirs))
+        scenario = crossing_file(tmp_path / f"crossing-{args.agents}.toml", args.agents)
+        for k in range(args.runs):
+            for name, code in versions if k % 2 == 0 else versions[::-1]:
+                logs = tmp_path / f"logs-{len(runs)}"
+                logs.mkdir()
+                res = summary(name, run(args.agents, args.seconds, code, scenario, logs), goal)
+                runs.append(res)
+                if not args.json:
+                    print(
+                        f"{name}: median window {res['median_window_p99_ms']} ms, worst window "
+                        f"{res['worst_window_p99_ms']} ms, worst agent {res['worst_agent_p99_ms']} "
+                        f"ms, {res['windows_over_goal']}/{res['windows']} windows over {goal:g} "
+                        f"ms; plans/s min {res['plans_per_s_min']}, updates/s median "
+                        f"{res['updates_per_s_median']}, idle {res['idle_pct_median']}%, steal "
+                        f"max {res['steal_pct_max']}%",
+                        flush=True,
+                    )
+    out: dict = {"agents": args.agents, "seconds": args.seconds, "goal_ms": goal, "runs": runs}
+    if args.against:
+        for key in ("median_window_p99_ms", "worst_window_p99_ms"):
+            ours = [r[key] for r in runs if r["code"] == "this checkout" and r[key]]
+            theirs = [r[key] for r in runs if r["code"] == args.against and r[key]]
+            if ours and theirs:
+                out[f"ratio_{key}"] = round(float(np.median(ours) / np.median(theirs)), 2)
+    if args.json:
+        print(json.dumps(out))
+    elif args.against:
+        print({k: v for k, v in out.items() if k.startswith("ratio_")})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
