@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -53,8 +54,9 @@ def _host_cpu() -> tuple[int, int, int]:
     return sum(f[:8]), f[3] + f[4], f[7]
 
 
-def run(n: int, seconds: float, code: Path, scenario: Path, logs: Path) -> list[dict]:
-    """One run of the world and ``n`` agents from the code in ``code``; its windows."""
+def run(ids: list[str], seconds: float, code: Path, scenario: Path, logs: Path) -> list[dict]:
+    """One run of the world and the agents ``ids`` from the code in ``code``; its windows."""
+    n = len(ids)
     env = {
         **os.environ,
         "PYTHONUNBUFFERED": "1",
@@ -88,9 +90,7 @@ def run(n: int, seconds: float, code: Path, scenario: Path, logs: Path) -> list[
         router.declare_subscriber(keys.ALL_STATUS, on_status)
         try:
             procs.append(start(["sim_world.process"], "world.log"))
-            procs += [
-                start(["agent.node", "--id", f"cf{i + 1}"], f"cf{i + 1}.log") for i in range(n)
-            ]
+            procs += [start(["agent.node", "--id", a], f"{a}.log") for a in ids]
             deadline = time.monotonic() + 120 + 5 * n
             while True:  # until every agent plans
                 with lock:
@@ -139,6 +139,24 @@ def run(n: int, seconds: float, code: Path, scenario: Path, logs: Path) -> list[
                 except subprocess.TimeoutExpired:
                     p.kill()
     return windows
+
+
+def warm_up(code: Path, scenario: Path, logs: Path) -> None:
+    """The world and one agent of each prior in the scenario alone, until they plan: numba
+    compiles the kernels of ``code`` into its cache once, not in fifty processes at once (a
+    fresh export has no cache)."""
+    from scenario.files import load_scenario
+
+    first: dict[object, str] = {}
+    for a in load_scenario(scenario).agents:
+        first.setdefault(a.prior, a.id)
+    text = scenario.read_text()
+    head = text[: text.index("[[agents]]")]
+    blocks = re.findall(r"(?ms)^\[\[agents\]\]\n.*?(?=^\[\[agents\]\]|\Z)", text)
+    keep = [b for b in blocks if re.search(r'(?m)^id = "(\w+)"', b)[1] in first.values()]
+    warm = logs / "warm.toml"
+    warm.write_text(head + "".join(keep))
+    run(list(first.values()), 0.0, code, warm, logs)
 
 
 def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
@@ -195,11 +213,15 @@ def main(argv: list[str] | None = None) -> int:
             subprocess.run(["tar", "-x", "-C", str(theirs)], input=archive.stdout, check=True)
             versions.append((args.against, theirs))
         scenario = crossing_file(tmp_path / f"crossing-{args.agents}.toml", args.agents)
+        ids = [f"cf{i + 1}" for i in range(args.agents)]
+        for i, (_, code) in enumerate(versions):
+            (tmp_path / f"warm-{i}").mkdir()
+            warm_up(code, scenario, tmp_path / f"warm-{i}")
         for k in range(args.runs):
             for name, code in versions if k % 2 == 0 else versions[::-1]:
                 logs = tmp_path / f"logs-{len(runs)}"
                 logs.mkdir()
-                res = summary(name, run(args.agents, args.seconds, code, scenario, logs), goal)
+                res = summary(name, run(ids, args.seconds, code, scenario, logs), goal)
                 runs.append(res)
                 if not args.json:
                     print(
