@@ -397,8 +397,9 @@ class PlanningRate:
     on two cores the updates were a quarter of an agent's CPU, and the team had stepped up to
     two updates a world step on a machine a quarter idle; when the drones then met in the
     middle, what each received grew and the queues with it, before either signal above could
-    say so. The reserve is that margin: at one update per step the machine went from 40-50%
-    idle to 14-24% as the crossing densified (docs/benchmarks.md).
+    say so: at one update per step the machine went from 25-50% idle to 8-24% as the crossing
+    densified. The reserve keeps fifty agents at one update per step and lets twenty climb to
+    three and more (40% held them at two, where a late update costs a plan; docs/benchmarks.md).
 
     Why steps and not a continuous rate (the AIMD this replaced): a team's congestion signals
     are the machine's and the bus's, so every agent on a machine sees the same ones; a few rates
@@ -415,7 +416,7 @@ class PlanningRate:
     BASE = 2  # updates per world step to come back to: peers get two plans a step
     HOLD = 8  # periods a step up must last to count as held
     MAX_BACKOFF = 16  # a step up that did not hold doubles the wait for the next, up to this
-    RESERVE = 0.4  # the host's idle share a step up must leave, had every process scaled alike
+    RESERVE = 0.3  # the host's idle share a step up must leave, had every process scaled alike
 
     def __init__(
         self,

@@ -251,7 +251,7 @@ def test_a_step_up_waits_until_the_host_could_afford_every_process_taking_it():
     rate.observe(0.0, 0.0, [], now=0.0)
     t = _periods(rate, 6, 0.0)
     assert rate.hz == 5.0, "clear, but twice the load would leave the host no idle share"
-    host.share = 0.75  # twice the load leaves 50% idle: more than the reserve
+    host.share = 0.75  # twice the load leaves 50% idle: more than the reserve (30%)
     t = _periods(rate, 1, t)
     assert rate.hz == 10.0, "the step that waited is taken once it fits, clear periods kept"
     host.share = 0.62
@@ -260,12 +260,12 @@ def test_a_step_up_waits_until_the_host_could_afford_every_process_taking_it():
     t = _periods(rate, 1, t)  # a step is one more now, after four clear periods
     assert rate.hz == 15.0, "x1.5 from 62% idle leaves 43%"
     assert abs(rate.idle - 0.62) < 1e-9, "the share it judged by"
-    host.share = 0.5
+    host.share = 0.45
     t = _periods(rate, 12, t)
-    assert rate.hz == 15.0, "x4/3 from half idle leaves a third"
+    assert rate.hz == 15.0, "x4/3 from 45% idle leaves 27%: under the reserve"
     host.scaling = 0.25  # the updates are a quarter of the process's CPU: the rest stays
     _periods(rate, 1, t)
-    assert rate.hz == 20.0, "only the updates grow with the step: 1 - 0.5 * (1 + 0.25 / 3)"
+    assert rate.hz == 20.0, "only the updates grow with the step: 1 - 0.55 * (1 + 0.25 / 3)"
     assert abs(rate.scaling - 0.25) < 1e-9
 
 
