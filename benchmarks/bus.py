@@ -345,6 +345,32 @@ def _proc_sample(pids: list[int]) -> tuple[float, float]:
     return cpu, float(np.mean(rss)) if rss else 0.0
 
 
+class Statuses:
+    """The latest status of each agent, filled from a subscription on `keys.ALL_STATUS`
+    (`on_sample`); a status that does not decode is skipped."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._latest: dict[str, AgentStatus] = {}
+
+    def on_sample(self, sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
+        except SchemaError:
+            return
+        with self._lock:
+            self._latest[st.agent_id] = st
+
+    def snapshot(self) -> dict[str, AgentStatus]:
+        with self._lock:
+            return dict(self._latest)
+
+    def all_plan(self, n: int) -> bool:
+        """Whether ``n`` agents report and every one has published a few plans."""
+        snap = self.snapshot()
+        return len(snap) == n and all(s.plan_seq > 5 for s in snap.values())
+
+
 def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
     ep = free_endpoint()
     scen = (
@@ -352,21 +378,11 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         if n <= 5
         else crossing_file(tmp / f"crossing{n}.toml", n)
     )
-    statuses: dict[str, AgentStatus] = {}
-    lock = threading.Lock()
-
-    def on_status(sample) -> None:
-        try:
-            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
-        except SchemaError:
-            return
-        with lock:
-            statuses[st.agent_id] = st
-
+    statuses = Statuses()
     bus = ["--connect", ep]
     procs = []
     with open_session(router_config(ep)) as router:
-        router.declare_subscriber(keys.ALL_STATUS, on_status)
+        router.declare_subscriber(keys.ALL_STATUS, statuses.on_sample)
         try:
             procs.append(
                 subprocess.Popen(
@@ -396,18 +412,16 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                 )
             t_end = time.monotonic() + 120 + 5 * n
             while time.monotonic() < t_end:  # wait until every agent plans
-                with lock:
-                    if len(statuses) == n and all(s.plan_seq > 5 for s in statuses.values()):
-                        break
+                if statuses.all_plan(n):
+                    break
                 time.sleep(0.1)
-            with lock:  # each agent's plan count and the stamp of the status that said it
-                start = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.items()}
+            # Each agent's plan count and the stamp of the status that said it.
+            start = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.snapshot().items()}
             agent_pids = [p.pid for p in procs[1:]]
             cpu0, _ = _proc_sample(agent_pids)
             t0 = time.monotonic()
             time.sleep(seconds)
-            with lock:
-                snap = dict(statuses)
+            snap = statuses.snapshot()
             elapsed = time.monotonic() - t0
             cpu1, rss = _proc_sample(agent_pids)
         finally:

@@ -29,7 +29,6 @@ import re
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -39,10 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bus import crossing_file, free_endpoint  # noqa: E402
+from bus import Statuses, crossing_file, free_endpoint  # noqa: E402
 
 from bus_schemas import keys  # noqa: E402
-from bus_schemas.messages import AgentStatus, SchemaError, decode  # noqa: E402
 from bus_schemas.session import open_session, router_config  # noqa: E402
 
 WINDOW_S = 5.0
@@ -64,16 +62,7 @@ def run(ids: list[str], seconds: float, code: Path, scenario: Path, logs: Path) 
         "PYTHONPATH": str(code),
     }
     ep = free_endpoint()
-    statuses: dict[str, AgentStatus] = {}
-    lock = threading.Lock()
-
-    def on_status(sample) -> None:
-        try:
-            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
-        except SchemaError:
-            return
-        with lock:
-            statuses[st.agent_id] = st
+    statuses = Statuses()
 
     def start(args: list[str], log: str) -> subprocess.Popen:
         with open(logs / log, "w") as err:  # the child keeps its own descriptor
@@ -87,29 +76,27 @@ def run(ids: list[str], seconds: float, code: Path, scenario: Path, logs: Path) 
     procs: list[subprocess.Popen] = []
     windows: list[dict] = []
     with open_session(router_config(ep)) as router:
-        router.declare_subscriber(keys.ALL_STATUS, on_status)
+        router.declare_subscriber(keys.ALL_STATUS, statuses.on_sample)
         try:
             procs.append(start(["sim_world.process"], "world.log"))
             procs += [start(["agent.node", "--id", a], f"{a}.log") for a in ids]
             deadline = time.monotonic() + 120 + 5 * n
             while True:  # until every agent plans
-                with lock:
-                    if len(statuses) == n and all(s.plan_seq > 5 for s in statuses.values()):
-                        break
+                if statuses.all_plan(n):
+                    break
                 if time.monotonic() > deadline:
-                    raise SystemExit(f"only {len(statuses)} of {n} agents planned; logs in {logs}")
+                    got = len(statuses.snapshot())
+                    raise SystemExit(f"only {got} of {n} agents planned; logs in {logs}")
                 if any(p.poll() is not None for p in procs):
                     raise SystemExit(f"a process exited before the team planned; logs in {logs}")
                 time.sleep(0.2)
             t0 = time.monotonic()
             while time.monotonic() - t0 < seconds:
-                with lock:
-                    before = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.items()}
+                before = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.snapshot().items()}
                 h0 = _host_cpu()
                 time.sleep(WINDOW_S)
                 h1 = _host_cpu()
-                with lock:
-                    snap = dict(statuses)
+                snap = statuses.snapshot()
                 p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms]
                 plans = [
                     (s.plan_seq - before[a][0]) / ((s.stamp_ns - before[a][1]) / 1e9)
