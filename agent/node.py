@@ -736,7 +736,11 @@ class AgentNode:
                 congestion_control=zenoh.CongestionControl.BLOCK
                 if self.map.clock == "lockstep"
                 else zenoh.CongestionControl.DROP,
-                express=True,
+                # Lockstep waits for each round's plans: each goes at once. In the free clock
+                # Zenoh may batch a plan with others going the same way (at most its batching
+                # time limit later): at fifty drones a receiver woken once for a batch, not
+                # once a plan, is what the machine has room for (docs/benchmarks.md).
+                express=self.map.clock == "lockstep",
             )
         return pub
 
