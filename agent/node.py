@@ -547,6 +547,23 @@ def host_cpu_s() -> tuple[float, float, float]:
     return idle, total, time.process_time()
 
 
+def plan_qos(lockstep: bool) -> dict:
+    """How an agent publishes its plans (`declare_publisher`'s keywords), for the benchmarks too.
+
+    Lockstep waits for every plan of a round: a full queue blocks rather than drops, and each
+    plan goes at once (``express``). The free clock drops rather than queues, and lets Zenoh
+    batch a plan with others on their way to the same receiver: a plan alone still goes at once
+    (Zenoh batches only what is already queued), while a burst of plans reaches a receiver as a
+    few batches, waking its threads once a batch instead of once a plan. At fifty drones on two
+    cores the receiving is what the machine runs short of (docs/benchmarks.md).
+    """
+    import zenoh
+
+    if lockstep:
+        return {"congestion_control": zenoh.CongestionControl.BLOCK, "express": True}
+    return {"congestion_control": zenoh.CongestionControl.DROP, "express": False}
+
+
 class PublicationBudget:
     """Which finished updates publish their plan: at most ``rate_hz`` plans a second on
     average, the first update after a quiet spell at once, an update a little early after a
@@ -726,21 +743,12 @@ class AgentNode:
 
     def plan_pub_for(self, cell: str | None):
         """The publisher of this agent's plans in ``cell`` (None: the plain key, lockstep)."""
-        import zenoh
-
         pub = self._plan_pubs.get(cell)
         if pub is None:
             pub = self._plan_pubs[cell] = self.session.declare_publisher(
                 keys.plan(self.id, cell),
                 encoding="application/msgpack",
-                congestion_control=zenoh.CongestionControl.BLOCK
-                if self.map.clock == "lockstep"
-                else zenoh.CongestionControl.DROP,
-                # Lockstep waits for each round's plans: each goes at once. In the free clock
-                # Zenoh may batch a plan with others going the same way (at most its batching
-                # time limit later): at fifty drones a receiver woken once for a batch, not
-                # once a plan, is what the machine has room for (docs/benchmarks.md).
-                express=self.map.clock == "lockstep",
+                **plan_qos(self.map.clock == "lockstep"),
             )
         return pub
 
