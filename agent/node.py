@@ -550,18 +550,18 @@ def host_cpu_s() -> tuple[float, float, float]:
 def plan_qos(lockstep: bool) -> dict:
     """How an agent publishes its plans (`declare_publisher`'s keywords), for the benchmarks too.
 
-    Lockstep waits for every plan of a round: a full queue blocks rather than drops, and each
-    plan goes at once (``express``). The free clock drops rather than queues, and lets Zenoh
-    batch a plan with others on their way to the same receiver: a plan alone still goes at once
-    (Zenoh batches only what is already queued), while a burst of plans reaches a receiver as a
-    few batches, waking its threads once a batch instead of once a plan. At fifty drones on two
-    cores the receiving is what the machine runs short of (docs/benchmarks.md).
+    Each plan goes at once (``express``). Lockstep waits for every plan of a round: a full
+    queue blocks rather than drops. The free clock drops rather than queues. Letting Zenoh batch
+    plans (not express) was measured and not kept: it saves a receiver a quarter of its CPU a
+    plan only when plans reach it in bursts, and agents spread their updates over a world step,
+    so plans arrive one by one, and batched cost the same (`benchmarks/bus.py`
+    ``--receive-pattern``, docs/benchmarks.md).
     """
     import zenoh
 
     if lockstep:
         return {"congestion_control": zenoh.CongestionControl.BLOCK, "express": True}
-    return {"congestion_control": zenoh.CongestionControl.DROP, "express": False}
+    return {"congestion_control": zenoh.CongestionControl.DROP, "express": True}
 
 
 class PublicationBudget:

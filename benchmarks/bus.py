@@ -3,6 +3,7 @@
     python benchmarks/bus.py            # table
     python benchmarks/bus.py --json     # one JSON object
     python benchmarks/bus.py --quick    # shorter runs
+    python benchmarks/bus.py --quick --sections receive --receive-pattern spread
 
 1. **Plan latency, ours against raw Zenoh.** Two processes on loopback, both clients of a
    router, as in a launch. One publishes a plan every 2 ms; the other receives it. The
@@ -12,7 +13,8 @@
    latency the inbox records, the one every agent's status reports. *Decoded* times each plan
    once it is decoded and validated (shape, dtype, finiteness) and its arrays read on the
    subscription's thread, as lockstep files them. *Raw* sends the same number of bytes and the
-   receiver only reads them. Alternating blocks, one run; the table gives p50 and p99 of each.
+   receiver only reads them. Both publish as agents do (`plan_qos`). Alternating blocks, one
+   run; the table gives p50 and p99 of each.
 2. **Receiving a plan: the CPU it costs.** One process publishes real plans from 20 senders in
    9 cells (400 plans/s in all); another receives them on 9 subscriptions, as an agent
    listening to its neighbourhood does, and reports the CPU time of the whole process (every
@@ -21,7 +23,13 @@
    0.2 s, as an agent at one update per world step does (one at 50 updates/s files smaller
    batches). *Filed on arrival* is the same inbox decoding on each subscription's thread, as
    lockstep does (the free clock did so too, without the rounds' bookkeeping). *Raw* only
-   reads the bytes. Alternating blocks.
+   reads the bytes. The plans are published as agents publish them (`plan_qos`: each at
+   once), and again with Zenoh batching what is queued (*batched*) for ours and raw. *Drained*
+   is the inbox fed from a ring channel the planner thread empties before it files, instead of
+   a callback: no Python thread woken per plan, but no arrival time either (what the thread
+   hop costs). ``--receive-pattern``: *burst* (default), the 20 senders publish together every
+   50 ms; *spread*, one plan every 2.5 ms, as plans reach an agent whose peers spread their
+   updates over a world step. Alternating blocks.
 3. **The running system.** The world and N agent processes (free clock) on the same router for
    a while; every agent reports in its status the latency of the peer plans it received in
    the last 5 s and its rates, and /proc gives each agent's CPU share and memory. N = 5 in an open
@@ -88,8 +96,10 @@ def publisher(endpoint: str, mode: str, count: int, period_s: float) -> None:
             )
         )
     )
+    from agent.node import plan_qos
+
     with open_session(BusConfig(connect=(endpoint,))) as s:
-        pub = s.declare_publisher(_pair_key(mode), express=True)
+        pub = s.declare_publisher(_pair_key(mode), **plan_qos(False))  # as agents publish
         time.sleep(1.0)  # let the subscriber's declaration arrive
         for i in range(count):
             t = time.time_ns()
@@ -184,14 +194,28 @@ def _bench_plan_key(i: int) -> str:
     return keys.plan(f"cf{i + 1}", f"c{i % 9}_0")
 
 
-def receive_publisher(endpoint: str) -> None:
-    """Child process: publish plans from 20 senders in 9 cells at `RECEIVE_RATE` until killed."""
+RECEIVE_MODES = {  # name: (what the receiver does, how the plans are published)
+    "ours": ("ours", "agent"),
+    "on-arrival": ("on-arrival", "agent"),
+    "raw": ("raw", "agent"),
+    "drained": ("drained", "agent"),
+    "ours-batched": ("ours", "batched"),
+    "raw-batched": ("raw", "batched"),
+}
+RECEIVE_PATTERNS = ("burst", "spread")
+
+
+def receive_publisher(endpoint: str, qos: str, pattern: str) -> None:
+    """Child process: publish plans from 20 senders in 9 cells at `RECEIVE_RATE` until killed,
+    as agents publish them in the free clock (``qos`` "agent", `plan_qos`) or batched by Zenoh
+    ("batched"); all 20 at once every 50 ms (``pattern`` "burst") or one at a time ("spread")."""
+    from agent.node import plan_qos
+
+    opts = {**plan_qos(False), **({"express": False} if qos == "batched" else {})}
+    spread = pattern == "spread"
     rng = np.random.default_rng(0)
     with open_session(BusConfig(connect=(endpoint,))) as s:
-        pubs = [
-            (f"cf{i + 1}", s.declare_publisher(_bench_plan_key(i), express=True))
-            for i in range(20)
-        ]
+        pubs = [(f"cf{i + 1}", s.declare_publisher(_bench_plan_key(i), **opts)) for i in range(20)]
         t, seq = time.monotonic(), 0
         while True:
             for agent, pub in pubs:
@@ -208,9 +232,13 @@ def receive_publisher(endpoint: str) -> None:
                     stamp_ns=time.time_ns(),
                 )
                 pub.put(encode(plan))
+                if spread:
+                    t += 1 / RECEIVE_RATE
+                    time.sleep(max(0.0, t - time.monotonic()))
             seq += 1
-            t += len(pubs) / RECEIVE_RATE
-            time.sleep(max(0.0, t - time.monotonic()))
+            if not spread:
+                t += len(pubs) / RECEIVE_RATE
+                time.sleep(max(0.0, t - time.monotonic()))
 
 
 def receiver(endpoint: str, mode: str, seconds: float) -> None:
@@ -237,10 +265,27 @@ def receiver(endpoint: str, mode: str, seconds: float) -> None:
         while not stop.wait(0.2):
             inbox.take_plans()
 
+    def drainer(subs: list) -> None:  # empties the rings, then files, between updates
+        while not stop.wait(0.2):
+            for sub in subs:
+                while (sample := sub.try_recv()) is not None:
+                    got[0] += 1
+                    inbox.on_plan(sample)
+            inbox.take_plans()
+
     with open_session(BusConfig(connect=(endpoint,))) as s:
-        for c in range(9):
-            s.declare_subscriber(keys.plans_in(f"c{c}_0"), guarded(on_plan, log, "plans"))
-        threading.Thread(target=planner, daemon=True).start()
+        if mode == "drained":
+            import zenoh
+
+            subs = [
+                s.declare_subscriber(keys.plans_in(f"c{c}_0"), zenoh.handlers.RingChannel(512))
+                for c in range(9)
+            ]
+            threading.Thread(target=drainer, args=(subs,), daemon=True).start()
+        else:
+            for c in range(9):
+                s.declare_subscriber(keys.plans_in(f"c{c}_0"), guarded(on_plan, log, "plans"))
+            threading.Thread(target=planner, daemon=True).start()
         time.sleep(2.0)
         n0, c0 = got[0], time.process_time()
         time.sleep(seconds)
@@ -251,35 +296,47 @@ def receiver(endpoint: str, mode: str, seconds: float) -> None:
     print(n, cpu, flush=True)
 
 
-def measure_receive(endpoint: str, seconds: float, blocks: int) -> dict:
-    """CPU per plan received [µs] for each mode, and the ratios to raw."""
-    totals = {m: [0, 0.0] for m in ("ours", "on-arrival", "raw")}
-    pub = subprocess.Popen(
-        [sys.executable, __file__, "--receive-publisher", endpoint], env=_env()
-    )
-    try:
-        for _ in range(blocks):
-            for mode in totals:
-                out = subprocess.run(
-                    [sys.executable, __file__, "--receiver", endpoint, mode, str(seconds)],
-                    env=_env(),
-                    capture_output=True,
-                    text=True,
-                    timeout=60 + seconds,
-                    check=True,
-                ).stdout.split()
-                totals[mode][0] += int(out[0])
-                totals[mode][1] += float(out[1])
-    finally:
-        pub.kill()
-        pub.wait()
+def measure_receive(endpoint: str, seconds: float, blocks: int, pattern: str = "burst") -> dict:
+    """CPU per plan received [µs] for each of `RECEIVE_MODES`, plans published in ``pattern``;
+    the ratios to raw Zenoh published alike, and batched to as agents publish."""
+    totals = {m: [0, 0.0] for m in RECEIVE_MODES}
+    for _ in range(blocks):
+        for qos in ("agent", "batched"):
+            pub = subprocess.Popen(
+                [sys.executable, __file__, "--receive-publisher", endpoint, qos, pattern],
+                env=_env(),
+            )
+            try:
+                for name, (mode, q) in RECEIVE_MODES.items():
+                    if q != qos:
+                        continue
+                    out = subprocess.run(
+                        [sys.executable, __file__, "--receiver", endpoint, mode, str(seconds)],
+                        env=_env(),
+                        capture_output=True,
+                        text=True,
+                        timeout=60 + seconds,
+                        check=True,
+                    ).stdout.split()
+                    totals[name][0] += int(out[0])
+                    totals[name][1] += float(out[1])
+            finally:
+                pub.kill()
+                pub.wait()
     res: dict = {
         m: {"plans": n, "cpu_us_per_plan": round(cpu / max(n, 1) * 1e6, 1)}
         for m, (n, cpu) in totals.items()
     }
-    raw = res["raw"]["cpu_us_per_plan"]
-    res["ratio_ours_raw"] = round(res["ours"]["cpu_us_per_plan"] / raw, 2)
-    res["ratio_on_arrival_raw"] = round(res["on-arrival"]["cpu_us_per_plan"] / raw, 2)
+
+    def ratio(a: str, b: str) -> float:
+        return round(res[a]["cpu_us_per_plan"] / res[b]["cpu_us_per_plan"], 2)
+
+    res["pattern"] = pattern
+    res["ratio_ours_raw"] = ratio("ours", "raw")
+    res["ratio_on_arrival_raw"] = ratio("on-arrival", "raw")
+    res["ratio_drained_ours"] = ratio("drained", "ours")
+    res["ratio_batched_ours"] = ratio("ours-batched", "ours")
+    res["ratio_batched_raw"] = ratio("raw-batched", "raw")
     return res
 
 
@@ -467,7 +524,7 @@ def main(argv: list[str] | None = None) -> int:
         publisher(sys.argv[2], sys.argv[3], int(sys.argv[4]), 0.002)
         return 0
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--receive-publisher":
-        receive_publisher(sys.argv[2])
+        receive_publisher(sys.argv[2], sys.argv[3], sys.argv[4])
         return 0
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--receiver":
         receiver(sys.argv[2], sys.argv[3], float(sys.argv[4]))
@@ -482,15 +539,65 @@ def main(argv: list[str] | None = None) -> int:
         default="5,20,50",
         help="team sizes, comma-separated (5: an open world; 20, 50: the crossing-N scenarios)",
     )
+    ap.add_argument(
+        "--sections",
+        default=",".join(SECTIONS),
+        help=f"which to run, comma-separated, of {', '.join(SECTIONS)} (default: all)",
+    )
+    ap.add_argument(
+        "--receive-pattern",
+        choices=RECEIVE_PATTERNS,
+        default="burst",
+        help="how the receive section's plans are published (see above)",
+    )
     args = ap.parse_args(argv)
+    sections = [x.strip() for x in args.sections.split(",") if x.strip()]
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown or not sections:
+        ap.error(f"--sections: {', '.join(unknown) or 'none given'}; choose from {SECTIONS}")
+    try:
+        sizes = [int(x) for x in args.agents.split(",")]
+    except ValueError:
+        ap.error(f"--agents: {args.agents!r} is not a comma-separated list of whole numbers")
+    if any(n < 2 for n in sizes):
+        ap.error("--agents: a team has at least 2 agents")
     count, blocks, seconds = (500, 2, 5.0) if args.quick else (2000, 3, 15.0)
+    out: dict = {}
+    if "pair" in sections:
+        out["pair_latency"] = measure_pair(count, blocks)
+    if "receive" in sections:
+        ep = free_endpoint()
+        with open_session(router_config(ep)):
+            out["receive_cpu"] = measure_receive(ep, seconds, blocks, args.receive_pattern)
+    if "systems" in sections:
+        with tempfile.TemporaryDirectory() as tmp:
+            out["systems"] = [
+                run_system(n, seconds, Path(tmp), cap) for n in sizes for cap in (50.0, 0.0)
+            ]
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    if "pair_latency" in out:
+        print_pair(out["pair_latency"])
+    if "receive_cpu" in out:
+        print_receive(out["receive_cpu"])
+    if "systems" in out:
+        print_systems(out["systems"])
+    return 0
+
+
+SECTIONS = ("pair", "receive", "systems")
+
+
+def measure_pair(count: int, blocks: int) -> dict:
+    """Section 1: p50 and p99 of each of `PAIR_MODES` [ms], and the ratios to raw."""
     ep = free_endpoint()
     lat: dict[str, list[np.ndarray]] = {m: [] for m in PAIR_MODES}
     with open_session(router_config(ep)):
         for _ in range(blocks):
             for mode in PAIR_MODES:
                 lat[mode].append(measure_latency(ep, mode, count))
-    pair = {}
+    pair: dict = {}
     for mode, parts in lat.items():
         a = np.concatenate(parts)
         pair[mode] = {
@@ -502,15 +609,10 @@ def main(argv: list[str] | None = None) -> int:
         for q in ("p50", "p99"):
             ratio = pair[mode][f"{q}_ms"] / pair["raw"][f"{q}_ms"]
             pair[f"ratio_{name}{q}"] = round(ratio, 2)
-    with open_session(router_config(ep)):
-        receive = measure_receive(ep, seconds, blocks)
-    sizes = [int(x) for x in args.agents.split(",")]
-    with tempfile.TemporaryDirectory() as tmp:
-        systems = [run_system(n, seconds, Path(tmp), cap) for n in sizes for cap in (50.0, 0.0)]
-    out = {"pair_latency": pair, "receive_cpu": receive, "systems": systems}
-    if args.json:
-        print(json.dumps(out))
-        return 0
+    return pair
+
+
+def print_pair(pair: dict) -> None:
     print("plan latency between two processes through the router (built -> received)")
     for label, m in (
         ("ours (the agent's inbox)", "ours"),
@@ -523,17 +625,34 @@ def main(argv: list[str] | None = None) -> int:
         f"  {'ratio decoded/raw':<31} p50 {pair['ratio_decoded_p50']:.2f}x     "
         f"p99 {pair['ratio_decoded_p99']:.2f}x"
     )
-    print(f"\nCPU per plan received ({RECEIVE_RATE:.0f} plans/s on 9 subscriptions, whole process)")
+
+
+def print_receive(receive: dict) -> None:
+    print(
+        f"\nCPU per plan received ({RECEIVE_RATE:.0f} plans/s on 9 subscriptions, "
+        f"{receive['pattern']}, whole process)"
+    )
     for label, m in (
         ("ours (filed by the planner)", "ours"),
         ("filed on arrival", "on-arrival"),
         ("raw bytes", "raw"),
+        ("drained from a ring", "drained"),
+        ("ours, batched by Zenoh", "ours-batched"),
+        ("raw bytes, batched by Zenoh", "raw-batched"),
     ):
         print(f"  {label:<31} {receive[m]['cpu_us_per_plan']:.1f} µs")
     print(
         f"  {'ratio to raw':<31} ours {receive['ratio_ours_raw']:.2f}x, "
         f"on arrival {receive['ratio_on_arrival_raw']:.2f}x"
     )
+    print(
+        f"  {'ratio to ours':<31} drained {receive['ratio_drained_ours']:.2f}x, "
+        f"batched {receive['ratio_batched_ours']:.2f}x (raw batched to raw "
+        f"{receive['ratio_batched_raw']:.2f}x)"
+    )
+
+
+def print_systems(systems: list[dict]) -> None:
     print("\nrunning system (world + N agents, free clock, D=200; cap: the agents' --max-rate-hz)")
     for s in systems:
         cap = "off" if not s["rate_cap_hz"] else f"{s['rate_cap_hz']:g} Hz"
@@ -547,8 +666,6 @@ def main(argv: list[str] | None = None) -> int:
             f"{s['latency_p99_ms_median']:.3f} ms (max {s['latency_p99_ms_max']:.3f})"
         )
         print(f"  {s['agents']:>2} agents, cap {cap:>5}: {rate}; {lat}")
-    return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

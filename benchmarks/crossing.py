@@ -3,6 +3,7 @@
     python benchmarks/crossing.py                             # 50 agents, 90 s, this checkout
     python benchmarks/crossing.py --agents 20 --json
     python benchmarks/crossing.py --against HEAD~3 --runs 2   # alternated with another revision
+    python benchmarks/crossing.py --against HEAD~ --max-rate-hz 5   # both at one update a step
 
 `benchmarks/bus.py` measures a running team for one window of a few seconds; the crossing's
 load changes as it goes (the drones meet in the middle, and every agent hears more peers), so
@@ -16,7 +17,11 @@ window, the worst window, the worst agent, and the windows over ``--goal-ms``.
 
 With ``--against REV`` the same runs of another git revision (exported with ``git archive``,
 run with its own code, on this checkout's scenario file) alternate with this checkout's, and
-the ratios of the median of their runs' median and worst windows are reported (ours / theirs).
+the ratios of the median of their runs' median and worst windows are reported (ours / theirs),
+and of the machine's busy share (100% less idle, the median window). Every agent adapts its
+planning rate to the room the machine has, so a version that costs less may spend what it saves
+on more updates; ``--max-rate-hz 5`` (one update per world step, the agents' floor) holds every
+agent of both versions at the same load, and the busy share then compares their cost.
 Linux only (/proc).
 """
 
@@ -52,8 +57,11 @@ def _host_cpu() -> tuple[int, int, int]:
     return sum(f[:8]), f[3] + f[4], f[7]
 
 
-def run(ids: list[str], seconds: float, code: Path, scenario: Path, logs: Path) -> list[dict]:
-    """One run of the world and the agents ``ids`` from the code in ``code``; its windows."""
+def run(
+    ids: list[str], seconds: float, code: Path, scenario: Path, logs: Path, agent_args: list[str]
+) -> list[dict]:
+    """One run of the world and the agents ``ids`` (with ``agent_args``) from the code in
+    ``code``; its windows."""
     n = len(ids)
     env = {
         **os.environ,
@@ -79,7 +87,7 @@ def run(ids: list[str], seconds: float, code: Path, scenario: Path, logs: Path) 
         router.declare_subscriber(keys.ALL_STATUS, statuses.on_sample)
         try:
             procs.append(start(["sim_world.process"], "world.log"))
-            procs += [start(["agent.node", "--id", a], f"{a}.log") for a in ids]
+            procs += [start(["agent.node", "--id", a, *agent_args], f"{a}.log") for a in ids]
             deadline = time.monotonic() + 120 + 5 * n
             while True:  # until every agent plans
                 if statuses.all_plan(n):
@@ -180,8 +188,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--goal-ms", type=float, help="p99 goal (default: 20 ms at 20 agents, 50 at 50)"
     )
+    ap.add_argument(
+        "--max-rate-hz",
+        type=float,
+        help="every agent's rate cap (default: the agents' own); 5 holds them at one a step",
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.max_rate_hz is not None and args.max_rate_hz <= 0:
+        ap.error("--max-rate-hz must be positive")
+    agent_args = [] if args.max_rate_hz is None else ["--max-rate-hz", str(args.max_rate_hz)]
     goal = args.goal_ms or (20.0 if args.agents == 20 else 50.0)
     runs: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -208,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
             for name, code in versions if k % 2 == 0 else versions[::-1]:
                 logs = tmp_path / f"logs-{len(runs)}"
                 logs.mkdir()
-                res = summary(name, run(ids, args.seconds, code, scenario, logs), goal)
+                windows = run(ids, args.seconds, code, scenario, logs, agent_args)
+                res = summary(name, windows, goal)
                 runs.append(res)
                 if not args.json:
                     print(
@@ -220,9 +237,17 @@ def main(argv: list[str] | None = None) -> int:
                         f"max {res['steal_pct_max']}%",
                         flush=True,
                     )
-    out: dict = {"agents": args.agents, "seconds": args.seconds, "goal_ms": goal, "runs": runs}
+    out: dict = {
+        "agents": args.agents,
+        "seconds": args.seconds,
+        "goal_ms": goal,
+        "max_rate_hz": args.max_rate_hz,
+        "runs": runs,
+    }
+    for r in runs:
+        r["busy_pct_median"] = round(100.0 - r["idle_pct_median"], 1)
     if args.against:
-        for key in ("median_window_p99_ms", "worst_window_p99_ms"):
+        for key in ("median_window_p99_ms", "worst_window_p99_ms", "busy_pct_median"):
             ours = [r[key] for r in runs if r["code"] == "this checkout" and r[key]]
             theirs = [r[key] for r in runs if r["code"] == args.against and r[key]]
             if ours and theirs:
