@@ -171,6 +171,7 @@ class _Inbox:
         # them in lockstep or while paused).
         self.delays_ms: deque[float] = deque(maxlen=2000)
         self._base_ms: dict[str, float] = {}
+        self.received = 0  # peer plans filed, bad ones included
 
     def take_delays_ms(self) -> list[float]:
         """The queueing delays of the peer plans received since the last call [ms]."""
@@ -213,6 +214,8 @@ class _Inbox:
             return dict(self.latest)
 
     def _file(self, key: str, data: bytes, arrived_ns: int, arrived_s: float) -> None:
+        with self.cond:  # lockstep files on the subscriptions' threads
+            self.received += 1
         plan = plan_from_bytes(key, data, self.horizon, self.bad)
         if plan is None:
             return
@@ -633,6 +636,7 @@ class AgentNode:
         # the last RATE_WINDOW_S of them.
         self.updates: deque[float] = deque(maxlen=1000)
         self._windows = threading.Lock()  # pruning the status's windows
+        self._heard: deque[tuple[float, int]] = deque()  # (time, plans received) a status
         # Phases spread over the team in the map's order (`PlanningRate.wait_s`).
         phase = self.order.index(self.id) / len(self.order) if self.id in self.order else 0.0
         self.rate = PlanningRate(cfg.max_rate_hz, world.dt_s, phase, host=host_cpu_s)
@@ -809,14 +813,20 @@ class AgentNode:
             self.updates.append(time.monotonic())
 
     def publish_status(self) -> None:
-        now = time.monotonic()
         with self._windows:  # commands publish a status too, from their own thread
+            now = time.monotonic()
             updates, window = self.updates, self.inbox.latency_ms  # both in time order
             while updates and now - updates[0] > RATE_WINDOW_S:
                 updates.popleft()
             while window and now - window[0][0] > LATENCY_WINDOW_S:
                 window.popleft()
             recent, recent_lat = list(updates), [ms for _, ms in list(window)]
+            heard = self._heard  # (time, plans received so far) at each status
+            heard.append((now, self.inbox.received))
+            while len(heard) > 2 and now - heard[1][0] >= LATENCY_WINDOW_S:
+                heard.popleft()
+            (t0, n0), (t1, n1) = heard[0], heard[-1]
+        heard_per_s = (n1 - n0) / (t1 - t0) if t1 > t0 else 0.0
         rate = (
             (len(recent) - 1) / (recent[-1] - recent[0])
             if len(recent) > 1 and recent[-1] > recent[0]
@@ -847,6 +857,8 @@ class AgentNode:
             kl_bits=self.kl_bits,
             peer_latency_p50_ms=None if lat is None else float(lat[0]),
             peer_latency_p99_ms=None if lat is None else float(lat[1]),
+            peer_plans_received=n1,
+            peer_plans_per_s=heard_per_s,
             peers_alive=sorted(alive - {self.id}),
             bad_messages=self.bad.snapshot(),
         )

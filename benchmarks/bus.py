@@ -32,10 +32,10 @@
    updates over a world step. Alternating blocks.
 3. **The running system.** The world and N agent processes (free clock) on the same router for
    a while; every agent reports in its status the latency of the peer plans it received in
-   the last 5 s and its rates, and /proc gives each agent's CPU share and memory. N = 5 in an open
-   20 x 20 x 4 m world (D = 200), N = 20 and 50 in the shipped crossing-20 and crossing-50
-   scenarios (D = 100, H = 10: neighbourhoods bound what each agent hears), each with the
-   agents' default rate cap (50 plans/s) and with it off.
+   the last 5 s, its rates and how many peer plans it heard, and /proc gives each agent's CPU
+   share and memory. N = 5 in an open 20 x 20 x 4 m world (D = 200), N = 20 and 50 in the
+   shipped crossing-20 and crossing-50 scenarios (D = 100, H = 10: neighbourhoods bound what
+   each agent hears), each with the agents' default rate cap (50 plans/s) and with it off.
 """
 
 from __future__ import annotations
@@ -473,7 +473,10 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                     break
                 time.sleep(0.1)
             # Each agent's plan count and the stamp of the status that said it.
-            start = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.snapshot().items()}
+            start = {
+                a: (s.plan_seq, s.stamp_ns, s.peer_plans_received)
+                for a, s in statuses.snapshot().items()
+            }
             agent_pids = [p.pid for p in procs[1:]]
             cpu0, _ = _proc_sample(agent_pids)
             t0 = time.monotonic()
@@ -500,6 +503,11 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         for a in snap
         if a in start and snap[a].stamp_ns > start[a][1]
     ]
+    heard = [
+        (snap[a].peer_plans_received - start[a][2]) / ((snap[a].stamp_ns - start[a][1]) / 1e9)
+        for a in snap
+        if a in start and snap[a].stamp_ns > start[a][1]
+    ]
     updates = [s.plan_rate_hz for s in snap.values()]
     p50 = [s.peer_latency_p50_ms for s in snap.values() if s.peer_latency_p50_ms is not None]
     p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms is not None]
@@ -511,6 +519,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         "plans_per_s_median": round(float(np.median(rates)), 1),
         "updates_per_s_min": round(min(updates), 1),
         "updates_per_s_median": round(float(np.median(updates)), 1),
+        "peer_plans_heard_per_s_median": round(float(np.median(heard)), 1),
         "cpu_per_agent_pct": round(100 * (cpu1 - cpu0) / elapsed / max(n, 1), 1),
         "rss_mb_per_agent": round(rss, 1),
         "latency_p50_ms_median": round(float(np.median(p50)), 3),
@@ -659,6 +668,7 @@ def print_systems(systems: list[dict]) -> None:
         rate = (
             f"plans/s per agent median {s['plans_per_s_median']:.1f} "
             f"(min {s['plans_per_s_min']:.1f}), updates/s {s['updates_per_s_median']:.1f}, "
+            f"plans heard/s {s['peer_plans_heard_per_s_median']:.0f}, "
             f"CPU {s['cpu_per_agent_pct']:.1f}%/agent, RSS {s['rss_mb_per_agent']:.0f} MB"
         )
         lat = (

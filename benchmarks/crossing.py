@@ -21,7 +21,10 @@ the ratios of the median of their runs' median and worst windows are reported (o
 and of the machine's busy share (100% less idle, the median window). Every agent adapts its
 planning rate to the room the machine has, so a version that costs less may spend what it saves
 on more updates; ``--max-rate-hz 5`` (one update per world step, the agents' floor) holds every
-agent of both versions at the same load, and the busy share then compares their cost.
+agent of both versions at the same load, and the busy share then compares their cost. Per
+window also: the peer plans the median agent hears a second (its status's count), and the
+machine's busy CPU (all of it, planning included) per plan the team heard, which follows the
+crossing's density less than the busy share does (revisions before the count: none).
 Linux only (/proc).
 """
 
@@ -100,7 +103,10 @@ def run(
                 time.sleep(0.2)
             t0 = time.monotonic()
             while time.monotonic() - t0 < seconds:
-                before = {a: (s.plan_seq, s.stamp_ns) for a, s in statuses.snapshot().items()}
+                before = {
+                    a: (s.plan_seq, s.stamp_ns, s.peer_plans_received)
+                    for a, s in statuses.snapshot().items()
+                }
                 h0 = _host_cpu()
                 time.sleep(WINDOW_S)
                 h1 = _host_cpu()
@@ -111,8 +117,14 @@ def run(
                     for a, s in snap.items()
                     if a in before and s.stamp_ns > before[a][1]
                 ]
+                heard = [  # peer plans each agent received a second
+                    (s.peer_plans_received - before[a][2]) / ((s.stamp_ns - before[a][1]) / 1e9)
+                    for a, s in snap.items()
+                    if a in before and s.stamp_ns > before[a][1]
+                ]
                 updates = [s.plan_rate_hz for s in snap.values()]
                 ticks = max(1, h1[0] - h0[0])
+                busy_cores = (1 - (h1[1] - h0[1]) / ticks) * (os.cpu_count() or 1)
                 windows.append(
                     {
                         "p99_ms_median": float(np.median(p99)) if p99 else None,
@@ -123,6 +135,11 @@ def run(
                         "updates_per_s_median": float(np.median(updates)) if updates else 0.0,
                         "idle_pct": 100 * (h1[1] - h0[1]) / ticks,
                         "steal_pct": 100 * (h1[2] - h0[2]) / ticks,
+                        "heard_per_s_median": float(np.median(heard)) if heard else 0.0,
+                        # the machine's busy CPU (everything: planning too) per plan heard
+                        "busy_us_per_plan_heard": busy_cores / sum(heard) * 1e6
+                        if sum(heard) > 0
+                        else None,
                     }
                 )
         finally:
@@ -158,6 +175,7 @@ def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
     """A run's median and worst window, its worst agent, and the windows over the goal."""
     med = [w["p99_ms_median"] for w in windows if w["p99_ms_median"] is not None]
     worst = [w["p99_ms_max"] for w in windows if w["p99_ms_max"] is not None]
+    cost = [w["busy_us_per_plan_heard"] for w in windows if w["busy_us_per_plan_heard"]]
     return {
         "code": code,
         "windows": len(windows),
@@ -170,6 +188,10 @@ def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
             float(np.median([w["updates_per_s_median"] for w in windows])), 1
         ),
         "idle_pct_median": round(float(np.median([w["idle_pct"] for w in windows])), 1),
+        "heard_per_s_median": round(
+            float(np.median([w["heard_per_s_median"] for w in windows])), 1
+        ),
+        "busy_us_per_plan_heard_median": round(float(np.median(cost)), 1) if cost else None,
         "steal_pct_max": round(max(w["steal_pct"] for w in windows), 1),
         "per_window": [
             {k: None if v is None else round(v, 1) for k, v in w.items()} for w in windows
@@ -234,7 +256,9 @@ def main(argv: list[str] | None = None) -> int:
                         f"ms, {res['windows_over_goal']}/{res['windows']} windows over {goal:g} "
                         f"ms; plans/s min {res['plans_per_s_min']}, updates/s median "
                         f"{res['updates_per_s_median']}, idle {res['idle_pct_median']}%, steal "
-                        f"max {res['steal_pct_max']}%",
+                        f"max {res['steal_pct_max']}%; plans heard/s per agent "
+                        f"{res['heard_per_s_median']}, busy µs per plan heard "
+                        f"{res['busy_us_per_plan_heard_median']}",
                         flush=True,
                     )
     out: dict = {
@@ -247,7 +271,12 @@ def main(argv: list[str] | None = None) -> int:
     for r in runs:
         r["busy_pct_median"] = round(100.0 - r["idle_pct_median"], 1)
     if args.against:
-        for key in ("median_window_p99_ms", "worst_window_p99_ms", "busy_pct_median"):
+        for key in (
+            "median_window_p99_ms",
+            "worst_window_p99_ms",
+            "busy_pct_median",
+            "busy_us_per_plan_heard_median",
+        ):
             ours = [r[key] for r in runs if r["code"] == "this checkout" and r[key]]
             theirs = [r[key] for r in runs if r["code"] == args.against and r[key]]
             if ours and theirs:

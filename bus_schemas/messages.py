@@ -256,6 +256,10 @@ class AgentStatus(_Msg, kw_only=True):
     # over the peer plans received in the last 5 s (None: none heard meanwhile)
     peer_latency_p50_ms: Finite | None = None
     peer_latency_p99_ms: Finite | None = None
+    # every peer plan received since the agent started (bad ones included), and how many a
+    # second over the last 5 s: what it hears, which is what receiving costs it
+    peer_plans_received: int = 0
+    peer_plans_per_s: Finite = 0.0
     peers_alive: Annotated[list[Text], msgspec.Meta(max_length=MAX_AGENTS)] = []
     bad_messages: dict[Text, int] = {}
 

@@ -137,6 +137,10 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
                     if state is None or st.tick < 0
                     else max(0, state.tick - st.tick) * dt,
                     "plan_rate_hz": st.plan_rate_hz,
+                    "plan_rate_cap_hz": st.plan_rate_cap_hz,
+                    "peer_latency_p50_ms": st.peer_latency_p50_ms,
+                    "peer_latency_p99_ms": st.peer_latency_p99_ms,
+                    "peer_plans_per_s": st.peer_plans_per_s,
                     "ess": st.ess,
                     "kl_budget_bits": st.kl_budget_bits,
                     "kl_bits": st.kl_bits,
@@ -189,6 +193,11 @@ def _kl(row: dict[str, Any]) -> str:
     return spent if budget is None else f"{spent}/{budget:g}"
 
 
+def _cap(hz: float | None) -> str:
+    """The rate an agent allows itself (its adaptive rate; lockstep and fixed plans: none)."""
+    return "-" if not hz else f"{hz:.1f}Hz"
+
+
 def format_status(snap: dict[str, Any]) -> str:
     """The snapshot as a table for people."""
     w = snap["world"]
@@ -207,7 +216,8 @@ def format_status(snap: dict[str, Any]) -> str:
     lines.append("")
     head = (
         f"{'agent':<8} {'state':<9} {'beta':>6} {'prior':<10} {'spread':>6} {'model':<8} "
-        f"{'to goal':>8} {'plan age':>8} {'rate':>7} {'ess':>7} {'KL bits':>9} {'bad':>5}"
+        f"{'to goal':>8} {'plan age':>8} {'rate':>7} {'cap':>7} {'heard':>6} {'peer p99':>8} "
+        f"{'ess':>7} {'KL bits':>9} {'bad':>5}"
     )
     lines.append(head)
 
@@ -223,7 +233,10 @@ def format_status(snap: dict[str, Any]) -> str:
             f"{r['id']:<8} {r['state']:<9} {r['beta']:>6g} {r['prior_kind']:<10} "
             f"{f(r['prior_spread_mps'], 'g'):>6} "
             f"{model:<8} {f(r['distance_to_goal_m'], '.2f'):>7}m {f(r['plan_age_s'], '.1f'):>7}s "
-            f"{r['plan_rate_hz']:>5.1f}Hz {r['ess']:>7.1f} {_kl(r):>9} {r['bad_messages']:>5}"
+            f"{r['plan_rate_hz']:>5.1f}Hz {_cap(r.get('plan_rate_cap_hz')):>7} "
+            f"{r.get('peer_plans_per_s', 0.0):>4.0f}/s "
+            f"{f(r.get('peer_latency_p99_ms'), '.1f'):>6}ms "
+            f"{r['ess']:>7.1f} {_kl(r):>9} {r['bad_messages']:>5}"
         )
         fl = r.get("flight")
         if fl is not None:

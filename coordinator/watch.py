@@ -4,7 +4,8 @@
 
 Every period `run_watch` takes a `coordinator.ops.collect_status` snapshot and shows it with
 `render`: a row per agent with its state, prior, beta, distance to its goal, plan age, plan
-rate (with a sparkline of the last periods), ESS, bad messages, the Crazyflie's flight phase
+rate (with a sparkline of the last periods), the peer plans it hears a second and their
+latency (p99 over the last 5 s), ESS, bad messages, the Crazyflie's flight phase
 where one flies for it, and the answer to the last command sent. Colours:
 
     LOST (bold red)        the agent's liveliness token is gone; "for 12s" once seen alive
@@ -166,6 +167,7 @@ def render(
     table.add_column("to goal", justify="right")
     table.add_column("plan age", justify="right", no_wrap=True)
     table.add_column("rate", justify="right", no_wrap=True)
+    table.add_column("peer plans", justify="right", no_wrap=True)
     table.add_column("ess", justify="right")
     table.add_column("KL bits", justify="right", no_wrap=True)
     table.add_column("bad", justify="right")
@@ -190,6 +192,15 @@ def _kl_cell(r: dict[str, Any]) -> Text:
     return Text(text, "yellow" if over else "")
 
 
+def _peers_cell(r: dict[str, Any]) -> Text:
+    """The peer plans the agent hears a second and their latency's p99 over the last 5 s."""
+    p99 = r.get("peer_latency_p99_ms")
+    per_s = r.get("peer_plans_per_s") or 0.0
+    if p99 is None:
+        return Text(f"{per_s:.0f}/s" if per_s else "-", "dim")
+    return Text(f"{per_s:.0f}/s p99 {p99:.1f} ms")
+
+
 def _row(
     r: dict[str, Any],
     history: Sequence[dict[str, Any]],
@@ -206,7 +217,7 @@ def _row(
         state_cell = Text(state, STATE_STYLES.get(state, ""))
     cells: list[Text | str] = [Text(r["id"], "bold red" if state == "lost" else "bold"), state_cell]
     if "beta" not in r:  # no status from it (yet): nothing more to say
-        cells += [""] * 8
+        cells += [""] * 9
     else:
         spread = r.get("prior_spread_mps")
         sigma = f" σ={spread:g}" if spread is not None else ""  # noqa: RUF001
@@ -221,6 +232,7 @@ def _row(
             cells.append(Text(f"{age:.1f}s stale", "yellow"))
         else:
             cells.append(Text(f"{age:.1f}s", "" if state in ("planning", "waiting") else "dim"))
+        cells.append(_peers_cell(r))
         if state == "paused":
             cells += [Text("paused", "yellow"), Text("-", "dim"), Text("-", "dim")]
         elif state in ("stopped", "landing", "lost"):

@@ -62,6 +62,8 @@ def test_far_plans_never_arrive_and_a_drone_in_reach_is_heard(bus, tmp_path):
     far = bus.wait_status(lambda st: {"cf1", "cf2"} <= set(st) and all(
         x.plan_seq > 20 for x in st.values()))  # fmt: skip
     assert all(far[a].peer_latency_p50_ms is None for a in ("cf1", "cf2")), far
+    assert all(far[a].peer_plans_received == 0 for a in ("cf1", "cf2")), far
+    assert all(far[a].peer_plans_per_s == 0 for a in ("cf1", "cf2")), far
     assert set(far["cf1"].peers_alive) == {"cf2"}, "alive, only not heard"
     # Closing in: each hears the other's plans, and they pass without touching.
     near = bus.wait_status(
@@ -69,6 +71,9 @@ def test_far_plans_never_arrive_and_a_drone_in_reach_is_heard(bus, tmp_path):
         timeout=90,
     )
     assert abs(near["cf1"].position[0] - near["cf2"].position[0]) < 3 * reach
+    # What it hears, counted: the other's plans, at most its publication rate (10/s).
+    assert all(near[a].peer_plans_received > 0 for a in ("cf1", "cf2")), near
+    assert all(0 < near[a].peer_plans_per_s <= 11 for a in ("cf1", "cf2")), near
     assert bus.procs["world"].wait(timeout=120) == 0, bus.logs()
     rec = bus.read_record()
     assert rec["reason"] == "all drones at their goals"
