@@ -168,7 +168,7 @@ def warm_up(code: Path, scenario: Path, logs: Path) -> None:
     keep = [b for b in blocks if re.search(r'(?m)^id = "(\w+)"', b)[1] in first.values()]
     warm = logs / "warm.toml"
     warm.write_text(head + "".join(keep))
-    run(list(first.values()), 0.0, code, warm, logs)
+    run(list(first.values()), 0.0, code, warm, logs, [])
 
 
 def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
