@@ -232,16 +232,16 @@ def _row(
             cells.append(Text(f"{age:.1f}s stale", "yellow"))
         else:
             cells.append(Text(f"{age:.1f}s", "" if state in ("planning", "waiting") else "dim"))
-        cells.append(_peers_cell(r))
         if state == "paused":
-            cells += [Text("paused", "yellow"), Text("-", "dim"), Text("-", "dim")]
+            cells += [Text("paused", "yellow"), _peers_cell(r), Text("-", "dim"), Text("-", "dim")]
         elif state in ("stopped", "landing", "lost"):
-            cells += [Text("-", "dim"), Text("-", "dim"), Text("-", "dim")]
+            cells += [Text("-", "dim"), _peers_cell(r), Text("-", "dim"), Text("-", "dim")]
         else:
             rates = [row.get("plan_rate_hz", 0.0) for _, row in past[-9:] if "plan_rate_hz" in row]
             rate = r.get("plan_rate_hz", 0.0)
             spark = sparkline([*rates, rate]) if rates else ""
             cells.append(Text(f"{rate:.1f} Hz {spark}".rstrip(), "" if rate > 0 else "dim"))
+            cells.append(_peers_cell(r))
             cells.append(f"{r.get('ess', 0.0):.1f}")
             cells.append(_kl_cell(r))
         bad = r.get("bad_messages", 0)

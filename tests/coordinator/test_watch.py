@@ -22,6 +22,8 @@ STATUS = {
     "distance_to_goal_m": 5.0,
     "plan_age_s": 0.2,
     "plan_rate_hz": 12.5,
+    "peer_plans_per_s": 48.4,
+    "peer_latency_p99_ms": 12.3,
     "ess": 31.2,
     "bad_messages": 0,
     "bad_by_reason": {},
@@ -133,6 +135,9 @@ def test_render_marks_lost_stale_paused_and_flying_agents():
     assert "12.5 Hz" in cf1 and "31.2" in cf1 and "informed σ=0.5" in cf1  # noqa: RUF001
     assert sparkline([6, 7, 8, 9, 10, 11, 12.5]) in cf1
     assert "1.9/2" in cf1, "the KL spent over the budget in force"
+    # what it hears, in its own column between the rate and the ESS
+    assert cf1.index("12.5 Hz") < cf1.index("48/s p99 12.3 ms") < cf1.index("31.2")
+    assert "peer plans" in text
     # the Crazyflie's flight phase where one flies: flying in green, an e-stop in red
     assert "flying 3.91V" in cf1 and GREEN in style_of(html, "flying")
     assert GREEN in style_of(html, "planning")
