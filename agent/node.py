@@ -171,7 +171,7 @@ class _Inbox:
         # them in lockstep or while paused).
         self.delays_ms: deque[float] = deque(maxlen=2000)
         self._base_ms: dict[str, float] = {}
-        self.received = 0  # peer plans filed, bad ones included
+        self.received = 0  # peer plans received: filed (bad ones included) or overflowed
 
     def take_delays_ms(self) -> list[float]:
         """The queueing delays of the peer plans received since the last call [ms]."""
@@ -196,8 +196,10 @@ class _Inbox:
         if self.rounds:  # lockstep waits for each round's plans
             self._file(*item)
             return
-        if len(self.pending) == self.PENDING:  # the oldest goes unread: say so
+        if len(self.pending) == self.PENDING:  # the oldest goes unread: say so, count it
             self.bad.add("overflow", item[0], f"over {self.PENDING} plans not yet filed")
+            with self.cond:
+                self.received += 1
         self.pending.append(item)
 
     def take_plans(self) -> dict[str, Plan]:

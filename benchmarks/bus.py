@@ -307,6 +307,7 @@ def measure_receive(endpoint: str, seconds: float, blocks: int, pattern: str = "
                 env=_env(),
             )
             try:
+                time.sleep(3.0)  # its start (imports, session) is not the first receiver's
                 for name, (mode, q) in RECEIVE_MODES.items():
                     if q != qos:
                         continue

@@ -135,7 +135,8 @@ def run(
                         "updates_per_s_median": float(np.median(updates)) if updates else 0.0,
                         "idle_pct": 100 * (h1[1] - h0[1]) / ticks,
                         "steal_pct": 100 * (h1[2] - h0[2]) / ticks,
-                        "heard_per_s_median": float(np.median(heard)) if heard else 0.0,
+                        # None: a revision whose statuses do not count what they hear
+                        "heard_per_s_median": float(np.median(heard)) if any(heard) else None,
                         # the machine's busy CPU (everything: planning too) per plan heard
                         "busy_us_per_plan_heard": busy_cores / sum(heard) * 1e6
                         if sum(heard) > 0
@@ -176,6 +177,7 @@ def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
     med = [w["p99_ms_median"] for w in windows if w["p99_ms_median"] is not None]
     worst = [w["p99_ms_max"] for w in windows if w["p99_ms_max"] is not None]
     cost = [w["busy_us_per_plan_heard"] for w in windows if w["busy_us_per_plan_heard"]]
+    heard = [w["heard_per_s_median"] for w in windows if w["heard_per_s_median"] is not None]
     return {
         "code": code,
         "windows": len(windows),
@@ -188,9 +190,7 @@ def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
             float(np.median([w["updates_per_s_median"] for w in windows])), 1
         ),
         "idle_pct_median": round(float(np.median([w["idle_pct"] for w in windows])), 1),
-        "heard_per_s_median": round(
-            float(np.median([w["heard_per_s_median"] for w in windows])), 1
-        ),
+        "heard_per_s_median": round(float(np.median(heard)), 1) if heard else None,
         "busy_us_per_plan_heard_median": round(float(np.median(cost)), 1) if cost else None,
         "steal_pct_max": round(max(w["steal_pct"] for w in windows), 1),
         "per_window": [

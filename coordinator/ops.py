@@ -193,6 +193,11 @@ def _kl(row: dict[str, Any]) -> str:
     return spent if budget is None else f"{spent}/{budget:g}"
 
 
+def _ms(v: float | None) -> str:
+    """A latency in milliseconds, ``-`` when there is none."""
+    return "-" if v is None else f"{v:.1f}ms"
+
+
 def _cap(hz: float | None) -> str:
     """The rate an agent allows itself (its adaptive rate; lockstep and fixed plans: none)."""
     return "-" if not hz else f"{hz:.1f}Hz"
@@ -235,7 +240,7 @@ def format_status(snap: dict[str, Any]) -> str:
             f"{model:<8} {f(r['distance_to_goal_m'], '.2f'):>7}m {f(r['plan_age_s'], '.1f'):>7}s "
             f"{r['plan_rate_hz']:>5.1f}Hz {_cap(r.get('plan_rate_cap_hz')):>7} "
             f"{r.get('peer_plans_per_s', 0.0):>4.0f}/s "
-            f"{f(r.get('peer_latency_p99_ms'), '.1f'):>6}ms "
+            f"{_ms(r.get('peer_latency_p99_ms')):>8} "
             f"{r['ess']:>7.1f} {_kl(r):>9} {r['bad_messages']:>5}"
         )
         fl = r.get("flight")

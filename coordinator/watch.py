@@ -192,13 +192,14 @@ def _kl_cell(r: dict[str, Any]) -> Text:
     return Text(text, "yellow" if over else "")
 
 
-def _peers_cell(r: dict[str, Any]) -> Text:
-    """The peer plans the agent hears a second and their latency's p99 over the last 5 s."""
+def _peers_cell(r: dict[str, Any], dim: bool = False) -> Text:
+    """The peer plans the agent hears a second and their latency's p99 over the last 5 s
+    (``dim``: an agent that does not plan now, whose last status this is)."""
     p99 = r.get("peer_latency_p99_ms")
     per_s = r.get("peer_plans_per_s") or 0.0
     if p99 is None:
         return Text(f"{per_s:.0f}/s" if per_s else "-", "dim")
-    return Text(f"{per_s:.0f}/s p99 {p99:.1f} ms")
+    return Text(f"{per_s:.0f}/s p99 {p99:.1f} ms", "dim" if dim else "")
 
 
 def _row(
@@ -235,7 +236,8 @@ def _row(
         if state == "paused":
             cells += [Text("paused", "yellow"), _peers_cell(r), Text("-", "dim"), Text("-", "dim")]
         elif state in ("stopped", "landing", "lost"):
-            cells += [Text("-", "dim"), _peers_cell(r), Text("-", "dim"), Text("-", "dim")]
+            dash = Text("-", "dim")
+            cells += [dash, _peers_cell(r, dim=True), dash.copy(), dash.copy()]
         else:
             rates = [row.get("plan_rate_hz", 0.0) for _, row in past[-9:] if "plan_rate_hz" in row]
             rate = r.get("plan_rate_hz", 0.0)

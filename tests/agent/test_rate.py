@@ -210,6 +210,7 @@ def test_free_clock_plans_past_the_pending_bound_are_counted_not_dropped_silentl
         inbox.on_plan(_sample(valid_plan(seq=seq, stamp_ns=time.time_ns())))
     assert bad.snapshot() == {"overflow": 3}
     assert inbox.take_plans()["cf1"].seq == 10 and len(inbox.latency_ms) == 8
+    assert inbox.received == 11, "what it heard counts the plans it could not read"
 
 
 def test_updates_at_the_publication_rate_all_publish_however_they_drift_against_the_ticks():
