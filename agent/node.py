@@ -559,7 +559,7 @@ def plan_qos(lockstep: bool) -> dict:
     queue blocks rather than drops. The free clock drops rather than queues. Letting Zenoh batch
     plans (not express) was measured and not kept: it saves a receiver a quarter of its CPU a
     plan only when plans reach it in bursts, and agents spread their updates over a world step,
-    so plans arrive one by one, and batched cost the same (`benchmarks/bus.py`
+    so plans arrive one by one, and batched cost 0.93-1.12× as much (`benchmarks/bus.py`
     ``--receive-pattern``, docs/benchmarks.md).
     """
     import zenoh
