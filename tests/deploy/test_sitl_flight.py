@@ -69,7 +69,12 @@ def test_launch_sitl_flies_swap_gap_through_the_window_and_lands():
     )
     assert out.returncode == 0, out.stderr
     s = json.loads(out.stdout)
-    assert s["mode"] == "distributed-sitl" and s["end_reason"] == "all drones at their goals"
+    where = {  # on a failure: where each drone ended, against its goal
+        a["id"]: (a["reached_goal"], a["positions"][-1] if a["positions"] else None)
+        for a in s["agents"]
+    }
+    assert s["mode"] == "distributed-sitl", s["mode"]
+    assert s["end_reason"] == "all drones at their goals", (s["end_reason"], s["steps"], where)
     assert s["collisions_total"] == 0 and s["success"], s
     for a in s["agents"]:
         f = a["flight"]
