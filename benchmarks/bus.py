@@ -423,6 +423,20 @@ class Statuses:
         with self._lock:
             return dict(self._latest)
 
+    @staticmethod
+    def per_second(
+        before: dict[str, AgentStatus], after: dict[str, AgentStatus], count: str
+    ) -> list[float]:
+        """Each agent's ``count`` (a status field that counts up) a second between two
+        snapshots, timed by the statuses' own stamps (a status comes every 0.5 s: timing the
+        counts by the window would be off by up to that much)."""
+        return [
+            (getattr(s, count) - getattr(before[a], count))
+            / ((s.stamp_ns - before[a].stamp_ns) / 1e9)
+            for a, s in after.items()
+            if a in before and s.stamp_ns > before[a].stamp_ns
+        ]
+
     def all_plan(self, n: int) -> bool:
         """Whether ``n`` agents report and every one has published a few plans."""
         snap = self.snapshot()
@@ -473,11 +487,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                 if statuses.all_plan(n):
                     break
                 time.sleep(0.1)
-            # Each agent's plan count and the stamp of the status that said it.
-            start = {
-                a: (s.plan_seq, s.stamp_ns, s.peer_plans_received)
-                for a, s in statuses.snapshot().items()
-            }
+            start = statuses.snapshot()
             agent_pids = [p.pid for p in procs[1:]]
             cpu0, _ = _proc_sample(agent_pids)
             t0 = time.monotonic()
@@ -497,18 +507,8 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         logs = [tmp / f"world{n}.log", *sorted(tmp.glob(f"cf*-{n}.log"))[:2]]
         said = "\n".join(f"--- {p.name}\n{p.read_text()[-800:]}" for p in logs)
         raise SystemExit(f"{n} agents: only {len(snap)} reported a status\n{said}")
-    # Rates between two statuses of each agent, timed by the statuses' own stamps (a status
-    # comes every 0.5 s: timing the counts by the window would be off by up to that much).
-    rates = [
-        (snap[a].plan_seq - start[a][0]) / ((snap[a].stamp_ns - start[a][1]) / 1e9)
-        for a in snap
-        if a in start and snap[a].stamp_ns > start[a][1]
-    ]
-    heard = [
-        (snap[a].peer_plans_received - start[a][2]) / ((snap[a].stamp_ns - start[a][1]) / 1e9)
-        for a in snap
-        if a in start and snap[a].stamp_ns > start[a][1]
-    ]
+    rates = Statuses.per_second(start, snap, "plan_seq")
+    heard = Statuses.per_second(start, snap, "peer_plans_received")
     updates = [s.plan_rate_hz for s in snap.values()]
     p50 = [s.peer_latency_p50_ms for s in snap.values() if s.peer_latency_p50_ms is not None]
     p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms is not None]

@@ -103,25 +103,14 @@ def run(
                 time.sleep(0.2)
             t0 = time.monotonic()
             while time.monotonic() - t0 < seconds:
-                before = {
-                    a: (s.plan_seq, s.stamp_ns, s.peer_plans_received)
-                    for a, s in statuses.snapshot().items()
-                }
+                before = statuses.snapshot()
                 h0 = _host_cpu()
                 time.sleep(WINDOW_S)
                 h1 = _host_cpu()
                 snap = statuses.snapshot()
                 p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms]
-                plans = [
-                    (s.plan_seq - before[a][0]) / ((s.stamp_ns - before[a][1]) / 1e9)
-                    for a, s in snap.items()
-                    if a in before and s.stamp_ns > before[a][1]
-                ]
-                heard = [  # peer plans each agent received a second
-                    (s.peer_plans_received - before[a][2]) / ((s.stamp_ns - before[a][1]) / 1e9)
-                    for a, s in snap.items()
-                    if a in before and s.stamp_ns > before[a][1]
-                ]
+                plans = Statuses.per_second(before, snap, "plan_seq")
+                heard = Statuses.per_second(before, snap, "peer_plans_received")
                 updates = [s.plan_rate_hz for s in snap.values()]
                 ticks = max(1, h1[0] - h0[0])
                 busy_cores = (1 - (h1[1] - h0[1]) / ticks) * (os.cpu_count() or 1)
