@@ -171,7 +171,7 @@ class _Inbox:
         # them in lockstep or while paused).
         self.delays_ms: deque[float] = deque(maxlen=2000)
         self._base_ms: dict[str, float] = {}
-        self.received = 0  # peer plans received: filed (bad ones included) or overflowed
+        self.received = 0  # peer plans received (`on_plan`), bad and unread ones included
 
     def take_delays_ms(self) -> list[float]:
         """The queueing delays of the peer plans received since the last call [ms]."""
@@ -193,13 +193,13 @@ class _Inbox:
     def on_plan(self, sample) -> None:
         arrived_ns, arrived_s = time.time_ns(), time.monotonic()  # first: the arrival's time
         item = (str(sample.key_expr), sample.payload.to_bytes(), arrived_ns, arrived_s)
+        with self.cond:  # every plan heard, on whichever subscription's thread
+            self.received += 1
         if self.rounds:  # lockstep waits for each round's plans
             self._file(*item)
             return
-        if len(self.pending) == self.PENDING:  # the oldest goes unread: say so, count it
+        if len(self.pending) == self.PENDING:  # the oldest goes unread: say so
             self.bad.add("overflow", item[0], f"over {self.PENDING} plans not yet filed")
-            with self.cond:
-                self.received += 1
         self.pending.append(item)
 
     def take_plans(self) -> dict[str, Plan]:
@@ -216,8 +216,6 @@ class _Inbox:
             return dict(self.latest)
 
     def _file(self, key: str, data: bytes, arrived_ns: int, arrived_s: float) -> None:
-        with self.cond:  # lockstep files on the subscriptions' threads
-            self.received += 1
         plan = plan_from_bytes(key, data, self.horizon, self.bad)
         if plan is None:
             return
@@ -564,9 +562,8 @@ def plan_qos(lockstep: bool) -> dict:
     """
     import zenoh
 
-    if lockstep:
-        return {"congestion_control": zenoh.CongestionControl.BLOCK, "express": True}
-    return {"congestion_control": zenoh.CongestionControl.DROP, "express": True}
+    cc = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+    return {"congestion_control": cc, "express": True}
 
 
 class PublicationBudget:
