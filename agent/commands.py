@@ -21,9 +21,9 @@ from agent.planner.budget import check_budget
 from agent.priors.base import Prior
 from agent.priors.spec import PriorSpecError, parse_prior_spec
 from bus_schemas import keys
-from bus_schemas.limits import LimitError, check_beta, check_point
 from bus_schemas.messages import Command, CommandAck
-from bus_schemas.process import BadMessages, answer_command
+from ibr_limits import LimitError, check_beta, check_point
+from runtime.process import BadMessages, answer_command
 
 log = logging.getLogger("agent")
 

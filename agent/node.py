@@ -39,17 +39,16 @@ from pathlib import Path
 import numpy as np
 
 from agent.commands import CommandHandler
-from agent.mapview import map_limits, map_obstacles, map_weights, reach_m
 from agent.planner.best_response import AgentProblem, plan_rollout
 from agent.planner.budget import check_budget
 from agent.planner.episode import plan_at_age
 from agent.planner.ibr import AgentParams, agent_update
+from agent.planner.mapview import map_limits, map_obstacles, map_weights, reach_m
 from agent.planner.seeds import agent_rng
 from agent.priors.base import Prior
 from agent.priors.spec import PriorSpecError, load_prior, parse_prior_spec
 from bus_schemas import keys
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
-from bus_schemas.limits import LimitError, check_beta, check_point, check_samples, check_seed
 from bus_schemas.messages import (
     AgentEntry,
     AgentStatus,
@@ -61,7 +60,8 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
-from bus_schemas.process import (
+from ibr_limits import LimitError, check_beta, check_point, check_samples, check_seed
+from runtime.process import (
     BadMessages,
     WorldMapUnavailableError,
     fetch_world_map,
@@ -70,14 +70,14 @@ from bus_schemas.process import (
     plan_from_bytes,
     stop_on_signals,
 )
-from bus_schemas.session import (
+from runtime.session import (
     BusConfig,
     BusConfigError,
     add_bus_arguments,
     bus_from_args,
     open_session,
 )
-from bus_schemas.supervision import Supervisor
+from runtime.supervision import Supervisor
 
 log = logging.getLogger("agent")
 LAND_SPEED_MPS = 0.5  # descent speed of `land` in simulation

@@ -58,7 +58,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, Array, Plan, SchemaError, decode, encode
-from bus_schemas.session import BusConfig, open_session, router_config
+from runtime.session import BusConfig, open_session, router_config
 
 H = 20
 
@@ -138,7 +138,7 @@ def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
     import logging
 
     from agent.node import _Inbox
-    from bus_schemas.process import BadMessages, guarded
+    from runtime.process import BadMessages, guarded
 
     log = logging.getLogger("bench")
     lat: list[float] = []
@@ -247,7 +247,7 @@ def receiver(endpoint: str, mode: str, seconds: float) -> None:
     import logging
 
     from agent.node import _Inbox
-    from bus_schemas.process import BadMessages, guarded
+    from runtime.process import BadMessages, guarded
 
     log = logging.getLogger("bench")
     got = [0]

@@ -49,7 +49,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from bus import Statuses, crossing_file, free_endpoint  # noqa: E402
 
 from bus_schemas import keys  # noqa: E402
-from bus_schemas.session import open_session, router_config  # noqa: E402
+from runtime.session import open_session, router_config  # noqa: E402
 
 WINDOW_S = 5.0
 

@@ -33,12 +33,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bus_schemas.process import BadMessages
-from bus_schemas.session import BusConfig, open_session, router_config
 from coordinator.ops import build_command, send_command
 from deploy.bridge import Bridge, DroneLink, cflib_factory
 from deploy.cli import _FlightBus
 from deploy.fleet import parse_fleet
+from runtime.process import BadMessages
+from runtime.session import BusConfig, open_session, router_config
 from sim_crazyflie import SimFleet, VehicleSpec
 
 BOUNDS = (0.0, 0.0, 0.0, 4.0, 4.0, 2.5)

@@ -30,8 +30,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bus_schemas.session import BusConfig, open_session, router_config  # noqa: E402
 from coordinator.ops import build_command, send_command  # noqa: E402
+from runtime.session import BusConfig, open_session, router_config  # noqa: E402
 from scenario.files import load_scenario  # noqa: E402
 
 CLK = os.sysconf("SC_CLK_TCK")

@@ -5,7 +5,7 @@
     python benchmarks/tls.py --quick    # shorter run
 
 A 2 KB ping-pong between two client processes through a router. The benchmark process hosts
-three routers on loopback: ``tcp`` (what runs today), ``mtls`` (`bus_schemas.security` TLS with
+three routers on loopback: ``tcp`` (what runs today), ``mtls`` (`runtime.security` TLS with
 client certificates) and ``mtls+acl`` (the same plus `acl_rules`). Each setup has its own
 pinger (identity cf1) and echo (cf2) process. The pinger puts 2048 bytes on
 ``ibr/agent/cf1/plan``; the echo re-puts them from its subscriber callback on
@@ -31,8 +31,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bus_schemas import keys
-from bus_schemas.security import secure_bus
-from bus_schemas.session import BusConfig, open_session, router_config
+from runtime.security import secure_bus
+from runtime.session import BusConfig, open_session, router_config
 
 PING, PONG = keys.plan("cf1"), keys.status("cf2")
 AGENTS = ["cf1", "cf2"]

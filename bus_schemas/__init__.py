@@ -1,5 +1,6 @@
-"""The contract every process shares: message types, their codec, key expressions, agent ids,
-and the helper that opens a Zenoh session. It imports nothing else of the project's."""
+"""The contract every process shares: message types, their codec, key expressions and agent
+ids. It imports nothing of the project's but the limits (`ibr_limits`); the plumbing that
+opens a session and receives messages is `runtime`."""
 
 from bus_schemas.ids import AGENT_ID_PATTERN, InvalidAgentIdError, validate_agent_id
 from bus_schemas.messages import (

@@ -7,7 +7,7 @@ came on, the field and what arrived::
 
     Plan on 'ibr/agent/cf3/plan': actions has shape (19, 3), expected (20, 3) for horizon 20
 
-Size caps (`bus_schemas.limits`): `MAX_MESSAGE_BYTES` per message, `MAX_HORIZON` steps,
+Size caps (`ibr_limits`): `MAX_MESSAGE_BYTES` per message, `MAX_HORIZON` steps,
 `MAX_AGENTS` agents, `MAX_OBSTACLES` spheres and boxes, `MAX_MODEL_BYTES` per model.
 """
 
@@ -22,7 +22,7 @@ import msgspec
 import numpy as np
 
 from bus_schemas.ids import AGENT_ID_PATTERN, InvalidAgentIdError, validate_agent_id
-from bus_schemas.limits import (
+from ibr_limits import (
     MAX_AGENTS,
     MAX_HORIZON,
     MAX_MESSAGE_BYTES,
@@ -276,7 +276,7 @@ class DroneTelemetry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     battery_v: Finite | None = None
     link_rssi: Finite | None = None
     supervisor: int | None = None
-    rejected_poses: int = 0  # implausible motion-capture poses ignored (`bus_schemas.poses`)
+    rejected_poses: int = 0  # implausible motion-capture poses ignored (`runtime.poses`)
 
 
 class DeployStatus(_Msg, kw_only=True):

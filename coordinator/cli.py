@@ -29,7 +29,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus_schemas.session import DEFAULT_ENDPOINT
+from runtime.session import DEFAULT_ENDPOINT
 from scenario.files import ScenarioError, load_scenario, shipped_scenarios
 
 EXIT_OK = 0
@@ -133,9 +133,9 @@ def launch(cfg: LaunchConfig) -> int:
     except ScenarioError as e:
         raise CliError(str(e)) from None
     # The planner (and its compiled kernels) load only when a run needs them.
-    from bus_schemas.process import stop_on_signals
     from coordinator.inprocess import RunInterruptedError, run_in_process
     from coordinator.summary import format_summary
+    from runtime.process import stop_on_signals
 
     try:
         with stop_on_signals() as stop, contextlib.ExitStack() as stack:
@@ -214,8 +214,8 @@ def run_bus(endpoint: str, keys_dir: Path | None = None) -> int:
     """`coordinator bus`: host the router until SIGINT or SIGTERM; with ``keys_dir``, secured:
     clients must present a certificate of that key set's CA, and the ACL gives each identity
     only its own rights (docs/security.md)."""
-    from bus_schemas.process import stop_on_signals
-    from bus_schemas.session import BusConfigError, open_session, router_config
+    from runtime.process import stop_on_signals
+    from runtime.session import BusConfigError, open_session, router_config
 
     agents: tuple[str, ...] = ()
     if keys_dir is not None:
@@ -351,7 +351,7 @@ def _build_parser() -> argparse.ArgumentParser:
     la.add_argument(
         "--record", type=Path, metavar="MCAP", help="distributed: record every bus message"
     )
-    from bus_schemas.session import add_bus_arguments
+    from runtime.session import add_bus_arguments
 
     st = sub.add_parser("status", help="the team: every agent, its prior, goal, plan age, ...")
     st.add_argument("--json", action="store_true", help="one JSON object")

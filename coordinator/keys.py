@@ -8,7 +8,7 @@
     DIR/<agent id>.pem  .key               one per agent (cf1, cf2, ...)
 
 Every certificate's subject CN is its identity: the router's access control
-(`bus_schemas.security.acl_rules`) matches clients on that CN. Keys are ECDSA P-256, PKCS#8
+(`runtime.security.acl_rules`) matches clients on that CN. Keys are ECDSA P-256, PKCS#8
 PEM, unencrypted (Zenoh cannot read a passphrase), mode 0600 in a 0700 directory.
 
 **The router has its own identity, ``router``.** The router runs inside the coordinator's

@@ -25,7 +25,8 @@ from tqdm import tqdm
 from agent.planner.episode import EpisodeResult
 from bus_schemas import keys
 from bus_schemas.messages import SchemaError, WorldState, decode
-from bus_schemas.session import (
+from coordinator.summary import summarize
+from runtime.session import (
     DEFAULT_ENDPOINT,
     BusConfig,
     BusConfigError,
@@ -33,8 +34,7 @@ from bus_schemas.session import (
     open_session,
     router_config,
 )
-from bus_schemas.supervision import die_with_parent, launched_env
-from coordinator.summary import summarize
+from runtime.supervision import die_with_parent, launched_env
 from scenario.files import Scenario
 
 

@@ -22,7 +22,7 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
-from bus_schemas.process import WorldMapUnavailableError, fetch_world_map
+from runtime.process import WorldMapUnavailableError, fetch_world_map
 
 
 class OpError(RuntimeError):

@@ -13,8 +13,6 @@ from pathlib import Path
 from typing import Any
 
 from bus_schemas.messages import Command
-from bus_schemas.process import stop_on_signals
-from bus_schemas.session import BusConfig, BusConfigError, bus_from_args, open_session
 from coordinator.ops import (
     OpError,
     OpInputError,
@@ -24,6 +22,8 @@ from coordinator.ops import (
     send_command,
     set_prior_command,
 )
+from runtime.process import stop_on_signals
+from runtime.session import BusConfig, BusConfigError, bus_from_args, open_session
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -97,7 +97,7 @@ def _build(args: argparse.Namespace) -> Command:
         OpInputError: the target, a value or a model file is bad.
     """
     from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
-    from bus_schemas.limits import LimitError, check_beta, check_point
+    from ibr_limits import LimitError, check_beta, check_point
 
     if bool(args.agent) == bool(args.all):
         raise OpInputError(f"{args.command}: give one AGENT or --all")
@@ -255,7 +255,7 @@ def _plot(args: argparse.Namespace) -> int:
         plot_summary(scenario, summary, out)
         print(f"plot written to {out}")
         return EXIT_OK
-    from agent.mapview import map_obstacles
+    from agent.planner.mapview import map_obstacles
     from coordinator.plot import plot_world
     from coordinator.record import RecordingError, read_trajectories
 

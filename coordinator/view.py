@@ -61,7 +61,7 @@ from bus_schemas.messages import (
     WorldState,
     decode,
 )
-from bus_schemas.process import WorldMapUnavailableError, fetch_world_map
+from runtime.process import WorldMapUnavailableError, fetch_world_map
 
 log = logging.getLogger("coordinator.view")
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bus_schemas.poses import PoseGate
 from deploy.fleet import DroneConfig, Fleet
 from deploy.safety import Action, DroneView, decide
+from runtime.poses import PoseGate
 
 log = logging.getLogger("deploy")
 

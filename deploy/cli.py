@@ -38,8 +38,10 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
-from bus_schemas.poses import StateOrder
-from bus_schemas.process import (
+from deploy.bridge import Bridge, LinkError, LinkFactory, cflib_factory, connect_fleet
+from deploy.fleet import Fleet, FleetError, load_fleet
+from runtime.poses import StateOrder
+from runtime.process import (
     BadMessages,
     WorldMapUnavailableError,
     answer_command,
@@ -49,10 +51,8 @@ from bus_schemas.process import (
     plan_from_sample,
     stop_on_signals,
 )
-from bus_schemas.session import BusConfigError, add_bus_arguments, bus_from_args, open_session
-from bus_schemas.supervision import Supervisor
-from deploy.bridge import Bridge, LinkError, LinkFactory, cflib_factory, connect_fleet
-from deploy.fleet import Fleet, FleetError, load_fleet
+from runtime.session import BusConfigError, add_bus_arguments, bus_from_args, open_session
+from runtime.supervision import Supervisor
 
 log = logging.getLogger("deploy")
 START_WAIT_S = 15.0  # for every drone's first pose and plan before take-off

@@ -47,8 +47,8 @@ from pathlib import Path
 from typing import Any
 
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
-from bus_schemas.poses import DEFAULT_MAX_ACCEL_MPS2, DEFAULT_MAX_SPEED_MPS
 from deploy.safety import SafetyConfig
+from runtime.poses import DEFAULT_MAX_ACCEL_MPS2, DEFAULT_MAX_SPEED_MPS
 
 URI_SCHEMES = ("radio://", "udp://", "usb://", "debug://")
 

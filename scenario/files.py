@@ -30,7 +30,7 @@ from agent.planner.ibr import ORDERS, AgentParams
 from agent.planner.utility import UtilityWeights
 from agent.priors.spec import PriorSpec, PriorSpecError, parse_prior_spec
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
-from bus_schemas.limits import (
+from ibr_limits import (
     MAX_AGENTS,
     MAX_HORIZON,
     MAX_OBSTACLES,

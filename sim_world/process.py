@@ -42,8 +42,8 @@ from bus_schemas.messages import (
     WorldState,
     encode,
 )
-from bus_schemas.poses import DEFAULT_MAX_ACCEL_MPS2, DEFAULT_MAX_SPEED_MPS, PoseGate
-from bus_schemas.process import (
+from runtime.poses import DEFAULT_MAX_ACCEL_MPS2, DEFAULT_MAX_SPEED_MPS, PoseGate
+from runtime.process import (
     BadMessages,
     Receiver,
     answer_command,
@@ -51,14 +51,14 @@ from bus_schemas.process import (
     plan_from_sample,
     stop_on_signals,
 )
-from bus_schemas.session import (
+from runtime.session import (
     BusConfig,
     BusConfigError,
     add_bus_arguments,
     bus_from_args,
     open_session,
 )
-from bus_schemas.supervision import Supervisor
+from runtime.supervision import Supervisor
 from scenario.files import Scenario, ScenarioError, load_scenario
 from scenario.groundtruth import World
 from scenario.worldmap import world_map

@@ -36,7 +36,7 @@ def imported_by(module: str) -> set[str]:
     [
         # The contract imports nobody's code.
         ("bus_schemas.messages", set(PROJECT) - {"bus_schemas"} | {"zenoh", "numba"}),
-        ("bus_schemas.process", set(PROJECT) - {"bus_schemas"}),
+        ("runtime.process", set(PROJECT) - {"bus_schemas"}),
         # The planning core knows no bus, no scenario file, no simulator.
         ("agent.planner", {"zenoh", "scenario", "sim_world", "coordinator", "deploy", "mcap"}),
         # The onboard agent process needs neither the scenario files nor the simulator.

@@ -30,7 +30,7 @@ from agent.planner.mlp_rollout import MLPPolicy, MLPWeights, mlp_policy_actions
 from agent.priors import sampling
 from agent.priors.base import Prior, check_informed
 from agent.priors.layout import ACT_DIM, OBS_DIM, OBS_LAYOUT, observation
-from bus_schemas.limits import MAX_MODEL_BYTES
+from ibr_limits import MAX_MODEL_BYTES
 
 Executor = Literal["auto", "compiled", "onnxruntime"]
 DEFAULT_MODEL = "informed-v1.onnx"

@@ -13,14 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from bus_schemas.session import BusConfig, open_session
 from coordinator.opscli import run_record_summary
 from coordinator.summary import format_summary
+from runtime.session import BusConfig, open_session
 from tests.support.bus import child_env, free_endpoint
 from tests.support.clis import console, stop_all
 
 REPO = Path(__file__).resolve().parents[2]
-LEASE_S = 1.0  # bus_schemas.session: the link lease
+LEASE_S = 1.0  # runtime.session: the link lease
 
 
 def sh(*cmd):

@@ -7,7 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from agent.mapview import reach_m
+from agent.planner.mapview import reach_m
 from bus_schemas import keys
 from scenario.files import load_scenario
 from scenario.worldmap import world_map

@@ -24,7 +24,7 @@ def test_garbage_on_every_key_is_counted_and_never_stops_the_agents(bus):
     before = {a: st.plan_seq for a, st in bus.status.items()}
     pub = bus.router
     # Plans travel in the cells of their drones' positions; the agents listen to theirs.
-    from agent.mapview import reach_m
+    from agent.planner.mapview import reach_m
     from scenario.files import load_scenario
     from scenario.worldmap import world_map
 

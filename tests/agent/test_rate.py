@@ -11,7 +11,7 @@ from types import SimpleNamespace
 from agent.node import PlanningRate, PublicationBudget, _Inbox
 from bus_schemas import keys
 from bus_schemas.messages import encode
-from bus_schemas.process import BadMessages
+from runtime.process import BadMessages
 from tests.support.payloads import garbage_payloads, valid_plan
 
 DT = 0.2  # a world step [s]

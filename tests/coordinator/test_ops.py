@@ -75,8 +75,8 @@ def test_corrupt_and_mismatched_models_are_refused_and_the_old_prior_kept(run, t
     from tests.agent.priors.test_informed import mlp_model
 
     wrong = mlp_model(tmp_path / "wrong.onnx", n_out=2)
-    from bus_schemas.session import BusConfig, open_session
     from coordinator.ops import build_command, send_command
+    from runtime.session import BusConfig, open_session
 
     with open_session(BusConfig(connect=(run.endpoint,))) as s:
         data = wrong.read_bytes()

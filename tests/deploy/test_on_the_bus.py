@@ -8,9 +8,9 @@ import time
 
 import numpy as np
 
-from bus_schemas.session import BusConfig
 from deploy.cli import fly
 from deploy.fleet import parse_fleet
+from runtime.session import BusConfig
 from tests.support.bus import child_env
 from tests.support.clis import console
 from tests.support.crazyflies import factory

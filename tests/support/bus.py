@@ -12,7 +12,7 @@ from pathlib import Path
 
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, SchemaError, decode
-from bus_schemas.session import BusConfig, open_session, router_config
+from runtime.session import BusConfig, open_session, router_config
 from tests.support.clis import stop_all
 
 

@@ -12,8 +12,8 @@ import time
 
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, SchemaError, decode
-from bus_schemas.process import liveliness_change
-from bus_schemas.session import BusConfig, open_session
+from runtime.process import liveliness_change
+from runtime.session import BusConfig, open_session
 
 _lock = threading.Lock()
 

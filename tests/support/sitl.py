@@ -110,9 +110,9 @@ class Flight:
 def fly_in_thread(flight: Flight, factory) -> tuple[threading.Thread, threading.Event, dict]:
     """`deploy.cli.fly` in a thread of the test process with a link ``factory`` (to wrap the
     real cflib links); returns the thread, its stop event and a dict receiving its exit code."""
-    from bus_schemas.session import BusConfig
     from deploy.cli import fly
     from deploy.fleet import load_fleet
+    from runtime.session import BusConfig
 
     stop, out = threading.Event(), {}
     fleet = load_fleet(flight.fleet)

@@ -1,13 +1,21 @@
-"""The planner's view of the world map: the map message turned into the core's types."""
+"""The planner's view of the world map: the map message turned into the core's types.
+
+It reads the map's fields and needs nothing of the bus: the contract's `WorldMap` is named for
+the reader and the type checker only, so the core stays free of the wire (docs/architecture.md).
+"""
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from agent.planner.dynamics import Limits
 from agent.planner.geometry import Obstacles
 from agent.planner.utility import UtilityWeights
-from bus_schemas.messages import WorldMap
+
+if TYPE_CHECKING:  # the annotation only; the core does not load the contract
+    from bus_schemas.messages import WorldMap
 
 
 def map_obstacles(m: WorldMap) -> Obstacles:

@@ -13,43 +13,25 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
-DEFAULT_PORT = 7447
-DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
-MODES = ("client", "peer", "router")
+from runtime.busconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, MODES, BusConfig, BusConfigError
+from runtime.security import secure_bus
 
-
-class BusConfigError(ValueError):
-    """Raised when the bus flags or the Zenoh config file are invalid."""
-
-
-@dataclass(frozen=True)
-class BusConfig:
-    """How to reach the bus.
-
-    Attributes:
-        mode: Zenoh mode. connect: endpoints to connect to. listen: endpoints to listen on.
-        config_file: a Zenoh JSON5 config applied first (see `zenoh_config` for how it and the
-            flags combine). keys_dir, identity: the secured bus (mutual TLS and the router's
-            ACL, `bus_schemas.security`): the key set and this process's identity in it.
-        extra: further (json5 key, json5 value) pairs, applied last.
-    """
-
-    mode: str = "client"
-    connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    listen: tuple[str, ...] = ()
-    config_file: Path | None = None
-    lease_ms: int = 1000
-    extra: tuple[tuple[str, str], ...] = field(default=())
-    keys_dir: Path | None = None
-    identity: str | None = None
-    endpoints_from_file: bool = False  # no --connect/--listen: the config file's are used
-
-    @property
-    def secured(self) -> bool:
-        return self.keys_dir is not None
+__all__ = [  # the value types are re-exported: a process needs only this module to get on the bus
+    "DEFAULT_ENDPOINT",
+    "DEFAULT_PORT",
+    "MODES",
+    "BusConfig",
+    "BusConfigError",
+    "add_bus_arguments",
+    "bus_from_args",
+    "bus_to_args",
+    "open_session",
+    "router_config",
+    "zenoh_config",
+]
 
 
 def router_config(
@@ -64,8 +46,6 @@ def router_config(
     bus = BusConfig(mode="router", connect=(), listen=(endpoint,))
     if keys_dir is None:
         return bus
-    from bus_schemas.security import secure_bus
-
     bus = secure_bus(bus, keys_dir, "router", agent_ids)
     return replace(bus, keys_dir=Path(keys_dir), identity="router")
 
@@ -138,8 +118,6 @@ def bus_from_args(args: argparse.Namespace, *, identity: str | None = None) -> B
         raise BusConfigError("--keys needs --identity NAME")
     if from_file:
         raise BusConfigError("--keys needs --connect (the router's tls/ endpoint)")
-    from bus_schemas.security import secure_bus
-
     return replace(secure_bus(bus, keys, name), keys_dir=keys, identity=name)
 
 

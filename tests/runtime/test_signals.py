@@ -11,7 +11,7 @@ import time
 from tests.support.bus import child_env
 
 CHILD = """
-from bus_schemas.process import stop_on_signals
+from runtime.process import stop_on_signals
 with stop_on_signals() as stop:
     print("ready", flush=True)
     while not stop.wait(0.0005):

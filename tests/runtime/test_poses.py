@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bus_schemas.poses import PoseGate, StateOrder
+from runtime.poses import PoseGate, StateOrder
 
 
 def flight(speed_mps=1.0, rate_hz=100.0, seconds=1.0, noise_m=0.002, seed=0):

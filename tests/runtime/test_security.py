@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import pytest
 
 from bus_schemas import keys
-from bus_schemas.security import (
+from coordinator.keys import add_agents, init_keys
+from runtime.security import (
     acl_rules,
     key_files,
     secure_bus,
@@ -23,13 +24,12 @@ from bus_schemas.security import (
     secure_router_extra,
     tls_endpoint,
 )
-from bus_schemas.session import (
+from runtime.session import (
     BusConfig,
     BusConfigError,
     open_session,
     router_config,
 )
-from coordinator.keys import add_agents, init_keys
 from tests.support.bus import free_endpoint
 
 AGENTS = ["cf1", "cf2"]

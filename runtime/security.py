@@ -25,7 +25,7 @@ them in depth (signature, expiry, key match).
   process (`coordinator launch`, `coordinator bus`) is fully trusted.
 * Only ``client`` and ``router`` modes: peers would talk to each other past the router's ACL.
 
-**A user's ``--config FILE``.** `bus_schemas.session.zenoh_config` loads the file first, then
+**A user's ``--config FILE``.** `runtime.session.zenoh_config` loads the file first, then
 applies the flags and ``extra`` with ``insert_json5``, so these win over the file:
 
 * ``mode``, ``connect/endpoints``, ``listen/endpoints`` (from the flags, always; today silently),
@@ -52,7 +52,7 @@ from typing import Any
 
 from bus_schemas import keys
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
-from bus_schemas.session import BusConfig, BusConfigError
+from runtime.busconfig import BusConfig, BusConfigError
 
 ROUTER = "router"
 COORDINATOR = "coordinator"
