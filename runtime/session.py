@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
 
 from runtime.busconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, MODES, BusConfig, BusConfigError
 from runtime.security import secure_bus
@@ -25,6 +28,8 @@ __all__ = [  # the value types are re-exported: a process needs only this module
     "MODES",
     "BusConfig",
     "BusConfigError",
+    "BusFlags",
+    "BusFlagsArg",
     "add_bus_arguments",
     "bus_from_args",
     "bus_to_args",
@@ -48,6 +53,40 @@ def router_config(
         return bus
     bus = secure_bus(bus, keys_dir, "router", agent_ids)
     return replace(bus, keys_dir=Path(keys_dir), identity="router")
+
+
+@dataclass(frozen=True)
+class BusFlags:
+    """bus (Zenoh): how this process reaches the bus (docs/runtime.md, docs/security.md)."""
+
+    mode: Literal["client", "peer", "router"] | None = None
+    """Zenoh mode (default: client)"""
+    connect: Annotated[
+        tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="ENDPOINT")
+    ] = ()
+    """endpoint to connect to, repeatable (default: tcp/127.0.0.1:7447)"""
+    listen: Annotated[
+        tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="ENDPOINT")
+    ] = ()
+    """endpoint to listen on, repeatable"""
+    config: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Zenoh JSON5 config file; the flags may not contradict it (docs/security.md)"""
+    keys: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
+    """a key set (coordinator keys init): speak mutual TLS to a secured router"""
+    identity: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    """this process's identity in --keys (default: the process's own: an agent's id)"""
+
+    def to_bus(self, identity: str | None = None) -> BusConfig:
+        """The `BusConfig` these flags describe; ``identity`` is the default for ``--keys``.
+
+        Raises:
+            BusConfigError: as `bus_from_args`.
+        """
+        return bus_from_args(self, identity=identity)
+
+
+BusFlagsArg = Annotated[BusFlags, tyro.conf.OmitArgPrefixes]
+"""A config dataclass's field of bus flags, spelt ``--mode``, ``--connect`` ... (no prefix)."""
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser, *, identity: str | None = None) -> None:
@@ -84,7 +123,9 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, identity: str | None =
     )
 
 
-def bus_from_args(args: argparse.Namespace, *, identity: str | None = None) -> BusConfig:
+def bus_from_args(
+    args: argparse.Namespace | BusFlags, *, identity: str | None = None
+) -> BusConfig:
     """The `BusConfig` the shared flags describe; ``identity`` is the default for ``--keys``.
 
     With ``--config FILE`` and no ``--connect`` or ``--listen``, the file's endpoints are used.
