@@ -11,6 +11,8 @@ from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import zenoh
+
 from bus_schemas import keys
 from bus_schemas.ids import InvalidAgentIdError
 from bus_schemas.messages import (
@@ -98,8 +100,6 @@ class Receiver(threading.Thread):
         self._handle = _logged(handle, log, name)
 
     def run(self) -> None:
-        import zenoh
-
         while True:
             try:
                 sample = self._sub.recv()
@@ -131,8 +131,6 @@ def guarded(handle, log: logging.Logger, name: str):
     `set-prior`) the network thread could not answer keepalives, and the router would drop the
     link at its 1 s lease, taking the query being answered with it.
     """
-    import zenoh
-
     return zenoh.handlers.Callback(_logged(handle, log, name))
 
 
@@ -163,8 +161,6 @@ def plan_from_bytes(key: str, data: bytes, horizon: int, bad: BadMessages):
 
 def liveliness_change(sample) -> tuple[str, bool] | None:
     """``(agent id, alive)`` from a liveliness sample, or None if the key is not an agent's."""
-    import zenoh
-
     try:
         agent = keys.agent_of(str(sample.key_expr))
     except InvalidAgentIdError:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import tyro
+import zenoh
 
 from runtime.busconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, MODES, BusConfig, BusConfigError
 from runtime.security import secure_bus
@@ -188,8 +189,6 @@ def zenoh_config(bus: BusConfig):
     Raises:
         BusConfigError: the file does not load, or it and the flags disagree.
     """
-    import zenoh
-
     extra = list(bus.extra)
     flags = [("mode", json.dumps(bus.mode))]
     if not bus.endpoints_from_file:
@@ -216,8 +215,6 @@ def zenoh_config(bus: BusConfig):
 
 
 def _refuse_conflicts(cfg, pairs: list[tuple[str, str]], path: Path) -> None:
-    import zenoh
-
     default = zenoh.Config()
     for key, value in pairs:
         in_file = cfg.get_json(key)
@@ -239,8 +236,6 @@ def open_session(bus: BusConfig):
     Raises:
         BusConfigError: the config is invalid or the endpoints cannot be used.
     """
-    import zenoh
-
     try:
         return zenoh.open(zenoh_config(bus))
     except zenoh.ZError as e:

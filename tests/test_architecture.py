@@ -70,7 +70,10 @@ ONLY: list[tuple[str, set[str]]] = [
     # The core calls the prior through its protocol and knows no kind of prior.
     ("agent.planner", {"agent.planner", "agent.priors.base"}),
     # The priors reach into the planner only for the compiled executor and the noise schedule.
-    ("agent.priors", {"agent.priors", "agent.planner.mlp_rollout", "agent.planner.exploration", "ibr_limits"}),
+    (
+        "agent.priors",
+        {"agent.priors", "agent.planner.mlp_rollout", "agent.planner.exploration", "ibr_limits"},
+    ),
 ]
 
 # Libraries a room never imports, not even lazily.
@@ -222,9 +225,7 @@ def test_the_rules_see_a_lazy_import(tmp_path):
     """The static view reads function bodies: a lazy import is an import."""
     code = "def f():\n    from deploy.fleet import load_fleet\n    return load_fleet\n"
     tree = ast.parse(code)
-    names = {
-        f"{n.module}" for n in _walk(tree) if isinstance(n, ast.ImportFrom) and n.module
-    }
+    names = {f"{n.module}" for n in _walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
     assert names == {"deploy.fleet"}
     guarded = "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import zenoh\n"
     assert not [n for n in _walk(ast.parse(guarded)) if isinstance(n, ast.Import)]
