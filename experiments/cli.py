@@ -19,6 +19,7 @@ code is 1 when one of the paper's claims is contradicted (intervals separated th
 
 from __future__ import annotations
 
+import argparse
 import re
 import sys
 import time
@@ -73,8 +74,6 @@ def run(names: Sequence[str], cfg: RunConfig, *, update_docs: bool) -> list[Resu
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    import argparse
-
     ap = argparse.ArgumentParser(
         prog="python -m experiments",
         description=__doc__,

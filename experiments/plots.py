@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from coordinator.plot import plot_trajectories
 from experiments.common import Result, RunConfig
 from scenario.files import Scenario
 
@@ -38,8 +39,6 @@ def plot_lines(
 
 
 def plot_run(s: Scenario, pos: np.ndarray, res: Result, cfg: RunConfig, what: str) -> None:
-    from coordinator.plot import plot_trajectories
-
     cfg.out.mkdir(parents=True, exist_ok=True)
     labels = [f"{a.id} ({str(a.prior).split(':')[0]})" for a in s.agents]
     plot_trajectories(
