@@ -29,7 +29,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "ibr_limits": set(),
     "bus_schemas": {"ibr_limits"},
     "runtime": {"bus_schemas", "ibr_limits"},
-    "crazyswarm2_files": {"ibr_limits"},
+    "fleetfile": {"ibr_limits"},
     "agent.planner": {"agent.priors"},
     "agent.priors": {"agent.planner", "ibr_limits"},
     "agent.training": {"agent.planner", "agent.priors", "scenario"},
@@ -43,7 +43,7 @@ MAY_IMPORT: dict[str, set[str]] = {
         "runtime",
         "ibr_limits",
         "sim_crazyflie",
-        "crazyswarm2_files",
+        "fleetfile",
     },
     "coordinator": {
         "scenario",
@@ -53,7 +53,7 @@ MAY_IMPORT: dict[str, set[str]] = {
         "runtime",
         "ibr_limits",
     },
-    "deploy": {"bus_schemas", "runtime", "ibr_limits", "crazyswarm2_files"},
+    "deploy": {"bus_schemas", "runtime", "ibr_limits", "fleetfile"},
     "experiments": {
         "scenario",
         "agent.planner",
