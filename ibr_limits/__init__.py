@@ -20,6 +20,9 @@ MAX_SAMPLES = 1_000_000  # D
 MAX_STEPS = 100_000  # T
 MAX_ROUNDS = 1000  # N_IBR, and N_UP
 MAX_SEED = 2**63 - 1
+# A Crazyflie 2.x's motion limits, when a fleet file gives none (`fleetfile.DroneConfig` says why).
+DEFAULT_MAX_SPEED_MPS = 3.0
+DEFAULT_MAX_ACCEL_MPS2 = 20.0
 
 
 class LimitError(ValueError):

@@ -25,9 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# A Crazyflie 2.x's limits, when a fleet file gives none (`deploy.fleet.DroneConfig` says why).
-DEFAULT_MAX_SPEED_MPS = 3.0
-DEFAULT_MAX_ACCEL_MPS2 = 20.0
+# A Crazyflie 2.x's limits, when a fleet file gives none (`fleetfile.DroneConfig` says why).
+from ibr_limits import DEFAULT_MAX_ACCEL_MPS2 as DEFAULT_MAX_ACCEL_MPS2
+from ibr_limits import DEFAULT_MAX_SPEED_MPS as DEFAULT_MAX_SPEED_MPS
+
 # Motion-capture noise the gate tolerates: a few millimetres of jitter per frame, which at
 # 100 Hz reads as tenths of a metre per second.
 POSITION_MARGIN_M = 0.05

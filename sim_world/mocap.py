@@ -17,6 +17,9 @@ from typing import Protocol
 
 import numpy as np
 
+from sim_crazyflie.mocap import DEFAULT_PORT, SitlMocapClient
+from sim_world.mocap_config import MocapConfigError, load_mocap_config
+
 
 class MocapError(RuntimeError):
     """Raised when a motion-capture source cannot be opened; names the backend and host."""
@@ -38,7 +41,7 @@ class MotionCaptureSource:
     """Reads rigid bodies through the `motioncapture` library on its own thread."""
 
     def __init__(self, kind: str, host: str, args: dict[str, str] | None = None) -> None:
-        import motioncapture
+        import motioncapture  # the deploy extra
 
         if args is None:
             args = {"rigid_bodies": host} if kind == "mock" else {"hostname": host}
@@ -85,16 +88,12 @@ def open_pose_source(kind: str, host: str, config: Path | None = None) -> PoseSo
         MocapError: the source cannot be opened.
     """
     if config is not None:
-        from sim_world.mocap_config import MocapConfigError, load_mocap_config
-
         try:
             cfg = load_mocap_config(config)
         except MocapConfigError as e:
             raise MocapError(f"--mocap-config: {e}") from None
         return MotionCaptureSource(cfg.backend, cfg.hostname, cfg.connect_args())
     if kind == "sitl":
-        from sim_crazyflie.mocap import DEFAULT_PORT, SitlMocapClient
-
         name, _, port = (host or "127.0.0.1").partition(":")
         try:
             return SitlMocapClient(name or "127.0.0.1", int(port or DEFAULT_PORT))

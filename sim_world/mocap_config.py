@@ -9,7 +9,7 @@ is which drone::
 
 **The file** is read with its parameters under ``/motion_capture_tracking: ros__parameters:``
 (as Crazyswarm2 ships it and its launch file reads it; ``motion_capture_tracking`` without the
-slash is accepted too) or bare, with numbers in YAML 1.2 form (`deploy.fleet.load_yaml`). Used:
+slash is accepted too) or bare, with numbers in YAML 1.2 form (`fleetfile.load_yaml`). Used:
 ``type`` and ``hostname`` (motion_capture_tracking's defaults when absent: ``vicon``,
 ``localhost``), ``marker_configurations.<name>`` (``offset``, ``points``) and
 ``dynamics_configurations.<name>`` (``max_velocity``, ``max_angular_velocity``, ``max_roll``,
@@ -44,9 +44,18 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
-from deploy.fleet import Fleet, load_fleet, load_yaml, read_fleet_data
+from fleetfile import (
+    ANY,
+    Checker,
+    DroneConfig,
+    is_crazyswarm2,
+    is_finite,
+    load_fleet_file,
+    load_yaml,
+    read_fleet_data,
+)
 
 # Every name motion_capture_tracking (libmotioncapture) accepts as `type`.
 BACKENDS = (
@@ -71,7 +80,6 @@ Vec3 = tuple[float, float, float]
 
 _DYNAMICS_VECTORS = ("max_velocity", "max_angular_velocity")
 _DYNAMICS_SCALARS = ("max_roll", "max_pitch", "max_fitness_score")
-_ANY = "*"
 # The shapes of the ignored keys: a dict of the keys allowed below ("*": any name), None: any value.
 _IGNORED = {
     "topics": {
@@ -81,7 +89,7 @@ _IGNORED = {
     },
     "logfilepath": None,
     "mode": None,
-    "rigid_bodies": {_ANY: {"initial_position": None, "marker": None, "dynamics": None}},
+    "rigid_bodies": {ANY: {"initial_position": None, "marker": None, "dynamics": None}},
 }
 _USED = ("type", "hostname", "marker_configurations", "dynamics_configurations")
 
@@ -171,67 +179,88 @@ class MocapConfig:
         return {"hostname": self.hostname}
 
 
-def _fail(source: str, where: str, what: str) -> MocapConfigError:
-    return MocapConfigError(f"{source}: {where}: {what}")
+def _check(source: str) -> Checker:
+    return Checker(source, MocapConfigError)
 
 
-def _table(source: str, where: str, value: Any) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise _fail(source, where, f"must be a table, got {value!r}")
-    return value
-
-
-def _finite(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _vec3(source: str, where: str, value: Any, positive: bool = False) -> Vec3:
+def _vec3(check: Checker, where: str, value: Any, positive: bool = False) -> Vec3:
     if not (
         isinstance(value, list | tuple)
         and len(value) == 3
-        and all(_finite(x) and (x > 0 or not positive) for x in value)
+        and all(is_finite(x) and (x > 0 or not positive) for x in value)
     ):
         what = "3 finite numbers > 0" if positive else "3 finite numbers"
-        raise _fail(source, where, f"expected {what}, got {value!r}")
+        raise check.fail(where, f"expected {what}, got {value!r}")
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
-def _check_shape(source: str, path: str, value: Any, shape: dict | None) -> None:
-    if shape is None or value is None:
-        return
-    if not isinstance(value, dict):
-        raise _fail(source, path, f"must be a table, got {value!r}")
-    for key, sub in value.items():
-        if key in shape or _ANY in shape:
-            _check_shape(source, f"{path}.{key}", sub, shape.get(key, shape.get(_ANY)))
-        else:
-            known = ", ".join(k for k in shape if k != _ANY)
-            raise _fail(source, f"{path}.{key}", f"unknown key (expected one of {known})")
-
-
-def _parameters(source: str, data: Any) -> tuple[dict[str, Any], bool]:
+def _parameters(check: Checker, data: Any) -> tuple[dict[str, Any], bool]:
     """The parameters, and whether they were nested under the node's ``ros__parameters``."""
     if data is None:
         return {}, False
     if not isinstance(data, dict):
-        raise _fail(source, "top level", f"expected a table, got {data!r}")
+        raise check.fail("top level", f"expected a table, got {data!r}")
     if len(data) == 1:
         ((node, inner),) = data.items()
         if isinstance(inner, dict) and "ros__parameters" in inner:
             if node not in NODE_NAMES:
-                raise _fail(
-                    source,
+                raise check.fail(
                     str(node),
                     "expected the node /motion_capture_tracking (Crazyswarm2's launch file reads "
                     "/motion_capture_tracking.ros__parameters)",
                 )
             for key in inner:
                 if key != "ros__parameters":
-                    raise _fail(source, f"{node}.{key}", "unknown key (expected ros__parameters)")
-            return _table(source, f"{node}.ros__parameters", inner["ros__parameters"]), True
+                    raise check.fail(f"{node}.{key}", "unknown key (expected ros__parameters)")
+            return check.table(f"{node}.ros__parameters", inner["ros__parameters"]), True
     return data, False
+
+
+def _markers(check: Checker, configurations: Any) -> dict[str, MarkerConfiguration]:
+    markers = {}
+    for name, m in check.table("marker_configurations", configurations).items():
+        where = f"marker_configurations.{name}"
+        m = check.table(where, m)
+        for key in m:
+            if key not in ("offset", "points"):
+                raise check.fail(f"{where}.{key}", "unknown key (expected offset, points)")
+        if "offset" not in m:
+            raise check.fail(f"{where}.offset", "missing (a marker configuration needs one)")
+        points = check.table(f"{where}.points", m.get("points"))
+        if not points:
+            raise check.fail(f"{where}.points", "needs at least one marker")
+        markers[name] = MarkerConfiguration(
+            offset=_vec3(check, f"{where}.offset", m["offset"]),
+            points={p: _vec3(check, f"{where}.points.{p}", v) for p, v in points.items()},
+        )
+    return markers
+
+
+def _dynamics(check: Checker, configurations: Any) -> dict[str, DynamicsConfiguration]:
+    dynamics = {}
+    keys = _DYNAMICS_VECTORS + _DYNAMICS_SCALARS
+    for name, d in check.table("dynamics_configurations", configurations).items():
+        where = f"dynamics_configurations.{name}"
+        d = check.table(where, d)
+        for key in d:
+            if key not in keys:
+                raise check.fail(f"{where}.{key}", f"unknown key (expected {', '.join(keys)})")
+        for key in keys:
+            if key not in d:
+                raise check.fail(f"{where}.{key}", "missing (motion_capture_tracking needs it)")
+        for key in _DYNAMICS_SCALARS:
+            if not (is_finite(d[key]) and d[key] > 0):
+                raise check.fail(f"{where}.{key}", f"expected a finite number > 0, got {d[key]!r}")
+        dynamics[name] = DynamicsConfiguration(
+            max_velocity_mps=_vec3(check, f"{where}.max_velocity", d["max_velocity"], True),
+            max_angular_velocity_radps=_vec3(
+                check, f"{where}.max_angular_velocity", d["max_angular_velocity"], True
+            ),
+            max_roll_rad=float(d["max_roll"]),
+            max_pitch_rad=float(d["max_pitch"]),
+            max_fitness_score=float(d["max_fitness_score"]),
+        )
+    return dynamics
 
 
 def parse_mocap_config(data: Any, source: str) -> MocapConfig:
@@ -240,81 +269,29 @@ def parse_mocap_config(data: Any, source: str) -> MocapConfig:
     Raises:
         MocapConfigError: naming ``source``, the dotted key and what it held.
     """
-    params, nested = _parameters(source, data)
+    check = _check(source)
+    params, nested = _parameters(check, data)
     ignored = []
     for key, value in params.items():
         if key in _IGNORED:
-            _check_shape(source, key, value, _IGNORED[key])
+            check.shape(key, value, _IGNORED[key])
             ignored.append(key)
         elif key not in _USED:
-            raise _fail(
-                source,
-                str(key),
-                f"unknown key (expected one of {', '.join(_USED + tuple(_IGNORED))})",
-            )
+            raise check.unknown(str(key), _USED + tuple(_IGNORED))
     kind = params.get("type", DEFAULT_TYPE)
     if kind not in BACKENDS:
-        raise _fail(
-            source,
-            "type",
-            f"unknown motion-capture type {kind!r} (expected one of {', '.join(BACKENDS)})",
+        raise check.fail(
+            "type", f"unknown motion-capture type {kind!r} (expected one of {', '.join(BACKENDS)})"
         )
     hostname = params.get("hostname", DEFAULT_HOSTNAME)
     if not isinstance(hostname, str) or not hostname:
-        raise _fail(source, "hostname", f"expected a host name or IP address, got {hostname!r}")
-
-    markers = {}
-    for name, m in _table(
-        source, "marker_configurations", params.get("marker_configurations")
-    ).items():
-        where = f"marker_configurations.{name}"
-        m = _table(source, where, m)
-        for key in m:
-            if key not in ("offset", "points"):
-                raise _fail(source, f"{where}.{key}", "unknown key (expected offset, points)")
-        if "offset" not in m:
-            raise _fail(source, f"{where}.offset", "missing (a marker configuration needs one)")
-        points = _table(source, f"{where}.points", m.get("points"))
-        if not points:
-            raise _fail(source, f"{where}.points", "needs at least one marker")
-        markers[name] = MarkerConfiguration(
-            offset=_vec3(source, f"{where}.offset", m["offset"]),
-            points={p: _vec3(source, f"{where}.points.{p}", v) for p, v in points.items()},
-        )
-
-    dynamics = {}
-    for name, d in _table(
-        source, "dynamics_configurations", params.get("dynamics_configurations")
-    ).items():
-        where = f"dynamics_configurations.{name}"
-        d = _table(source, where, d)
-        for key in d:
-            if key not in _DYNAMICS_VECTORS + _DYNAMICS_SCALARS:
-                expected = ", ".join(_DYNAMICS_VECTORS + _DYNAMICS_SCALARS)
-                raise _fail(source, f"{where}.{key}", f"unknown key (expected {expected})")
-        for key in _DYNAMICS_VECTORS + _DYNAMICS_SCALARS:
-            if key not in d:
-                raise _fail(source, f"{where}.{key}", "missing (motion_capture_tracking needs it)")
-        for key in _DYNAMICS_SCALARS:
-            if not (_finite(d[key]) and d[key] > 0):
-                raise _fail(
-                    source, f"{where}.{key}", f"expected a finite number > 0, got {d[key]!r}"
-                )
-        dynamics[name] = DynamicsConfiguration(
-            max_velocity_mps=_vec3(source, f"{where}.max_velocity", d["max_velocity"], True),
-            max_angular_velocity_radps=_vec3(
-                source, f"{where}.max_angular_velocity", d["max_angular_velocity"], True
-            ),
-            max_roll_rad=float(d["max_roll"]),
-            max_pitch_rad=float(d["max_pitch"]),
-            max_fitness_score=float(d["max_fitness_score"]),
-        )
+        raise check.fail("hostname", f"expected a host name or IP address, got {hostname!r}")
     return MocapConfig(
         source=source,
         type=kind,
         hostname=hostname,
-        markers=markers,
-        dynamics=dynamics,
+        markers=_markers(check, params.get("marker_configurations")),
+        dynamics=_dynamics(check, params.get("dynamics_configurations")),
         ignored=tuple(ignored),
         ros_nested=nested,
     )
@@ -326,7 +303,7 @@ def load_mocap_config(path: str | Path) -> MocapConfig:
     Raises:
         MocapConfigError: the file cannot be read, parsed or validated; names the file and key.
     """
-    import yaml
+    import yaml  # the deploy extra
 
     try:
         text = Path(path).read_text()
@@ -344,21 +321,21 @@ def _motion_capture(
 ) -> tuple[str, str | None, str | None]:
     """A Crazyswarm2 type's tracking mode and marker and dynamics names, checked against
     ``config`` the way motion_capture_tracking would need them."""
+    check = _check(fleet_file)
     where = f"robot_types.{tname}.motion_capture"
     mc = (data.get("robot_types") or {}).get(tname) or {}
     mc = mc.get("motion_capture") or {}
     if not isinstance(mc, dict):
-        raise _fail(fleet_file, where, f"must be a table, got {mc!r}")
+        raise check.fail(where, f"must be a table, got {mc!r}")
     if data.get("fileversion", 1) == 1:
         enabled = mc.get("enabled", False)
         if not isinstance(enabled, bool):
-            raise _fail(fleet_file, f"{where}.enabled", f"expected true or false, got {enabled!r}")
+            raise check.fail(f"{where}.enabled", f"expected true or false, got {enabled!r}")
         tracking = "librigidbodytracker" if enabled else "vendor"
     else:
         tracking = mc.get("tracking", "vendor")
         if tracking not in TRACKING_MODES:
-            raise _fail(
-                fleet_file,
+            raise check.fail(
                 f"{where}.tracking",
                 f"expected one of {', '.join(TRACKING_MODES)}, got {tracking!r}",
             )
@@ -369,12 +346,9 @@ def _motion_capture(
     ):
         name = mc.get(key)
         if name is not None and not isinstance(name, str):
-            raise _fail(
-                fleet_file, f"{where}.{key}", f"expected a configuration name, got {name!r}"
-            )
+            raise check.fail(f"{where}.{key}", f"expected a configuration name, got {name!r}")
         if tracking == "librigidbodytracker" and known is not None and name not in known:
-            raise _fail(
-                fleet_file,
+            raise check.fail(
                 f"{where}.{key}",
                 f"librigidbodytracker needs one of the {key}_configurations of {config.source} "
                 f"({', '.join(known) or 'none'}), got {name!r}",
@@ -393,14 +367,30 @@ def rigid_bodies(fleet_file: str | Path, config: MocapConfig | None = None) -> d
         FleetError: the fleet file is not valid.
         MocapConfigError: its motion-capture settings do not fit ``config``.
     """
-    return _bodies(load_fleet(fleet_file), config, enabled_only=True)
+    return _bodies(load_fleet_file(fleet_file), config, enabled_only=True)
 
 
-def _bodies(fleet: Fleet, config: MocapConfig | None, enabled_only: bool) -> dict[str, RigidBody]:
-    yaml_fleet = Path(fleet.source).suffix in (".yaml", ".yml")
+class _Fleet(Protocol):
+    """A fleet read from a fleet file: `fleetfile.FleetFile`, or the flight layer's
+    `deploy.fleet.Fleet` (a frozen dataclass, so `dataclasses.replace` applies)."""
+
+    @property
+    def source(self) -> str: ...
+
+    @property
+    def drones(self) -> tuple[DroneConfig, ...]: ...
+
+
+AnyFleet = TypeVar("AnyFleet", bound=_Fleet)
+
+
+def _bodies(fleet: _Fleet, config: MocapConfig | None, enabled_only: bool) -> dict[str, RigidBody]:
+    yaml_fleet = is_crazyswarm2(fleet.source)
     data = read_fleet_data(fleet.source) if yaml_fleet else {}
     out = {}
-    for d in fleet.enabled if enabled_only else fleet.drones:
+    for d in fleet.drones:
+        if enabled_only and not d.enabled:
+            continue
         if yaml_fleet:
             tracking, marker, dynamics = _motion_capture(fleet.source, data, d.type, config)
         else:
@@ -409,7 +399,7 @@ def _bodies(fleet: Fleet, config: MocapConfig | None, enabled_only: bool) -> dic
     return out
 
 
-def apply_dynamics(fleet: Fleet, config: MocapConfig) -> Fleet:
+def apply_dynamics(fleet: AnyFleet, config: MocapConfig) -> AnyFleet:
     """``fleet`` (loaded from a ``crazyflies.yaml`` by `deploy.fleet.load_fleet`) with each
     drone's ``max_speed_mps`` taken from the dynamics configuration of ``config`` its type names:
     the norm of its per-axis ``max_velocity``, the fastest speed librigidbodytracker accepts.
