@@ -16,16 +16,19 @@ codes: 0 the flight ran (read the summary), 1 the world, a link or the bus faile
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import sys
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import tyro
+import zenoh
 
 from bus_schemas import keys
 from bus_schemas.messages import (
@@ -38,8 +41,9 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
-from deploy.bridge import Bridge, LinkError, LinkFactory, cflib_factory, connect_fleet
+from deploy.bridge import Bridge
 from deploy.fleet import Fleet, FleetError, load_fleet
+from deploy.link import LinkError, LinkFactory, cflib_factory, connect_fleet
 from runtime.poses import StateOrder
 from runtime.process import (
     BadMessages,
@@ -51,7 +55,7 @@ from runtime.process import (
     plan_from_sample,
     stop_on_signals,
 )
-from runtime.session import BusConfigError, add_bus_arguments, bus_from_args, open_session
+from runtime.session import BusConfigError, BusFlags, BusFlagsArg, open_session
 from runtime.supervision import Supervisor
 
 log = logging.getLogger("deploy")
@@ -98,8 +102,6 @@ class _FlightBus:
     Zenoh's threads never see an exception."""
 
     def __init__(self, session, bridge: Bridge, horizon: int, bad: BadMessages) -> None:
-        import zenoh
-
         self.bridge, self.horizon, self.bad = bridge, horizon, bad
         self.order = StateOrder(max_age_s=bridge.safety.tracking_lost_s)
         self._subs = [
@@ -112,9 +114,7 @@ class _FlightBus:
             session.liveliness().declare_subscriber(
                 keys.ALL_ALIVE, guarded(self.on_alive, log, "deploy on_alive"), history=True
             ),
-            session.declare_queryable(
-                keys.DEPLOY_CMD, guarded(self.on_cmd, log, "deploy on_cmd")
-            ),
+            session.declare_queryable(keys.DEPLOY_CMD, guarded(self.on_cmd, log, "deploy on_cmd")),
         ]
         self.status_pub = session.declare_publisher(
             keys.DEPLOY_STATUS, congestion_control=zenoh.CongestionControl.DROP
@@ -295,51 +295,80 @@ def _flight(bridge: Bridge, stop: threading.Event) -> int:
     return 0
 
 
+@dataclass(frozen=True)
+class CheckConfig:
+    """Validate a fleet file, show what `fly` would do and try each link briefly."""
+
+    fleet: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="FLEET")]
+    """fleet TOML or Crazyswarm2 crazyflies.yaml"""
+    timeout_s: float = 2.0
+    """per-link timeout"""
+
+
+@dataclass(frozen=True)
+class FlyConfig:
+    """Fly the fleet from the agents' plans."""
+
+    fleet: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="FLEET")]
+    """fleet TOML or Crazyswarm2 crazyflies.yaml"""
+    allow_partial: bool = False
+    """fly without drones that fail to connect"""
+    map_timeout_s: float = MAP_WAIT_S
+    """wait this long for the world (started before or after deploy)"""
+    summary: Annotated[Path | None, tyro.conf.arg(metavar="JSON")] = None
+    """write the flight summary here"""
+    verbose: Annotated[bool, tyro.conf.arg(aliases=("-v",))] = False
+    """log more"""
+    bus: BusFlagsArg = field(default_factory=BusFlags)
+
+
+DeployCommand = (
+    Annotated[CheckConfig, tyro.conf.subcommand("check")]
+    | Annotated[FlyConfig, tyro.conf.subcommand("fly")]
+)
+
+
+def parse(argv: Sequence[str] | None = None) -> CheckConfig | FlyConfig:
+    """The command line of the `deploy` console script (exits 2 on a bad flag)."""
+    return tyro.cli(
+        DeployCommand,  # type: ignore[arg-type]
+        args=argv,
+        prog="deploy",
+        description=__doc__,
+        config=(tyro.conf.FlagCreatePairsOff,),
+    )
+
+
+def run(cfg: CheckConfig | FlyConfig) -> int:
+    """Run one `deploy` command; returns its exit code (see the module docstring)."""
+    fleet = load_fleet(cfg.fleet)
+    if isinstance(cfg, CheckConfig):
+        return check(fleet, cfg.timeout_s)
+    if cfg.summary is not None and not cfg.summary.parent.is_dir():
+        raise FleetError(f"--summary: folder {str(cfg.summary.parent)!r} does not exist")
+    if cfg.verbose:
+        logging.getLogger().setLevel(logging.INFO)
+    bus = cfg.bus.to_bus(identity="deploy")
+    with stop_on_signals() as stop:
+        return fly(
+            fleet,
+            bus,
+            cfg.allow_partial,
+            stop,
+            map_timeout_s=cfg.map_timeout_s,
+            summary_path=cfg.summary,
+        )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `deploy` console script."""
-    p = argparse.ArgumentParser(
-        prog="deploy", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    sub = p.add_subparsers(dest="command", required=True)
-    c = sub.add_parser("check", help="validate a fleet file and try each link")
-    c.add_argument("fleet", help="fleet TOML or Crazyswarm2 crazyflies.yaml")
-    c.add_argument("--timeout-s", type=float, default=2.0, help="per-link timeout")
-    f = sub.add_parser("fly", help="fly the fleet from the agents' plans")
-    f.add_argument("fleet")
-    f.add_argument(
-        "--allow-partial", action="store_true", help="fly without drones that fail to connect"
-    )
-    f.add_argument(
-        "--map-timeout-s",
-        type=float,
-        default=MAP_WAIT_S,
-        help="wait this long for the world (started before or after deploy)",
-    )
-    f.add_argument("--summary", type=Path, metavar="JSON", help="write the flight summary here")
-    f.add_argument("-v", "--verbose", action="store_true", help="log more")
-    add_bus_arguments(f, identity="deploy")
-    args = p.parse_args(argv)
+    cfg = parse(argv)
     logging.basicConfig(
         level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
     logging.getLogger("cflib").setLevel(logging.CRITICAL)  # its errors reach us as exceptions
     try:
-        fleet = load_fleet(args.fleet)
-        if args.command == "check":
-            return check(fleet, args.timeout_s)
-        if args.summary is not None and not args.summary.parent.is_dir():
-            raise FleetError(f"--summary: folder {str(args.summary.parent)!r} does not exist")
-        if args.verbose:
-            logging.getLogger().setLevel(logging.INFO)
-        with stop_on_signals() as stop:
-            return fly(
-                fleet,
-                bus_from_args(args, identity="deploy"),
-                args.allow_partial,
-                stop,
-                map_timeout_s=args.map_timeout_s,
-                summary_path=args.summary,
-            )
+        return run(cfg)
     except (FleetError, BusConfigError) as e:
         print(f"deploy: error: {e}", file=sys.stderr)
         return 2

@@ -6,7 +6,8 @@ import time
 import numpy as np
 import pytest
 
-from deploy.bridge import Bridge, LinkError, connect_fleet
+from deploy.bridge import Bridge
+from deploy.link import LinkError, connect_fleet
 from deploy.fleet import parse_fleet
 from deploy.safety import Action
 from tests.support.crazyflies import factory

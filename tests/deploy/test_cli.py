@@ -1,8 +1,10 @@
 """`deploy check`, run as a subprocess against cflib's real link drivers (no hardware here)."""
 
+import socket
 import subprocess
 import time
 
+from runtime.children import free_port
 from tests.support.clis import console
 
 FLEET = """
@@ -33,11 +35,7 @@ def deploy(*args):
 
 
 def test_check_reports_each_drone_within_its_timeout(tmp_path):
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port(socket.SOCK_DGRAM)
     fleet = tmp_path / "fleet.toml"
     fleet.write_text(FLEET.format(port=port))
     t0 = time.monotonic()

@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from deploy.bridge import cflib_factory
+from deploy.link import cflib_factory
 from deploy.fleet import parse_fleet
 
 pytestmark = pytest.mark.hardware

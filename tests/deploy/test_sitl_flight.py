@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from deploy.bridge import DroneLink, cflib_factory
+from deploy.link import DroneLink, cflib_factory
 from tests.support.bus import child_env, free_endpoint
 from tests.support.clis import console
 from tests.support.sitl import Flight, fly_in_thread

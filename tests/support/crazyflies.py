@@ -10,7 +10,7 @@ from cflib.crazyflie.log import Log
 from cflib.crazyflie.param import Param
 from cflib.crazyflie.supervisor import Supervisor
 
-from deploy.bridge import DroneLink, LinkError
+from deploy.link import DroneLink, LinkError
 
 
 class FakeCrazyflie:

@@ -1,0 +1,188 @@
+"""One Crazyflie's link through cflib, and a fleet's links opened together.
+
+`DroneLink` wraps the cflib objects one drone needs (high-level commander, commander,
+supervisor, extpos, param, log); `connect_fleet` opens every enabled drone in parallel through
+an injected `LinkFactory` (the real one, `cflib_factory`, uses cflib's `SyncCrazyflie`; unit
+tests pass autospec'd objects). cflib comes with the ``deploy`` extra and is imported where a
+real link is opened.
+
+Units, as cflib has them: the high-level commander's yaw is in radians, the low-level
+setpoints' yaw in degrees (all zero here); positions are world-frame metres.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+
+import numpy as np
+
+from deploy.fleet import DroneConfig, Fleet
+from deploy.params import param_check, param_text
+
+log = logging.getLogger("deploy")
+
+
+class LinkError(RuntimeError):
+    """Raised when Crazyflie links cannot be opened; names the drones and why."""
+
+
+class DroneLink:
+    """One drone's cflib objects and the calls the bridge makes on them.
+
+    ``cf`` is a `cflib.crazyflie.Crazyflie` (or an object with the same sub-objects); ``close``
+    closes its link. Closing a link sends a zero setpoint, which cuts the motors: land first.
+    """
+
+    def __init__(
+        self,
+        cfg: DroneConfig,
+        cf,
+        close: Callable[[], None],
+        param_types: dict[str, str] | None = None,
+    ) -> None:
+        self.cfg, self.cf, self._close = cfg, cf, close
+        self.param_types = param_types or {}  # name -> cflib's struct type, from the TOC
+
+    def apply_params(self) -> None:
+        """Set the fleet file's firmware parameters, each written the way the firmware's
+        parameter table types it (cflib's ``set_value`` takes text and parses it by type)."""
+        for name, value in self.cfg.params.items():
+            self.cf.param.set_value(name, param_text(value, self.param_types.get(name)))
+
+    def arm(self, on: bool) -> None:
+        self.cf.supervisor.send_arming_request(on)
+
+    def takeoff(self, height_m: float, duration_s: float) -> None:
+        """Non-blocking: the high-level commander flies it (yaw in radians).
+
+        The notify-setpoint-stop first hands control to the high-level commander: a zero
+        setpoint left by an earlier link's close (`deploy check`, a script) holds priority over
+        it in the firmware, and the take-off would be ignored.
+        """
+        self.cf.commander.send_notify_setpoint_stop()
+        self.cf.high_level_commander.takeoff(height_m, duration_s, yaw=0.0)
+
+    def setpoint(self, p: np.ndarray) -> None:
+        """Low-level position setpoint (yaw in degrees); must be streamed at >= 10 Hz."""
+        self.cf.commander.send_position_setpoint(float(p[0]), float(p[1]), float(p[2]), 0.0)
+
+    def land(self, duration_s: float) -> None:
+        """Hand back from streaming to the high-level commander, then land."""
+        self.cf.commander.send_notify_setpoint_stop()
+        self.cf.high_level_commander.land(0.0, duration_s, yaw=0.0)
+
+    def estop(self) -> None:
+        self.cf.supervisor.send_emergency_stop()
+
+    def keepalive(self) -> None:
+        """The firmware's emergency-stop watchdog: sent only while the bridge is healthy."""
+        self.cf.supervisor.send_emergency_stop_watchdog()
+
+    def extpos(self, p: np.ndarray) -> None:
+        self.cf.extpos.send_extpos(float(p[0]), float(p[1]), float(p[2]))
+
+    def start_telemetry(self, on_data: Callable[[str, dict], None], period_ms: int = 500) -> None:
+        """Log battery, radio RSSI and the supervisor's state through cflib logging."""
+        from cflib.crazyflie.log import LogConfig  # the deploy extra
+
+        conf = LogConfig(name="ibr-telemetry", period_in_ms=period_ms)
+        for name, kind in (
+            ("pm.vbat", "float"),
+            ("radio.rssi", "uint8_t"),
+            ("supervisor.info", "uint16_t"),
+        ):
+            conf.add_variable(name, kind)
+        conf.data_received_cb.add_callback(lambda _ts, data, _conf: on_data(self.cfg.id, data))
+        self.cf.log.add_config(conf)
+        self.telemetry = conf
+        try:
+            conf.start()
+        except (AttributeError, KeyError) as e:  # not in this firmware's TOC, or no link
+            log.warning("%s: telemetry not started: %s", self.cfg.id, e)
+
+    def close(self) -> None:
+        self._close()
+
+
+LinkFactory = Callable[[DroneConfig, float], DroneLink]
+
+
+def _short(message: str) -> str:
+    """cflib puts whole tracebacks into its error strings: keep the lines before them."""
+    lines = []
+    for line in message.splitlines():
+        if not line.strip() or line.startswith("Traceback"):
+            break
+        lines.append(line.strip())
+    return " ".join(lines) or message
+
+
+def cflib_factory(cfg: DroneConfig, timeout_s: float) -> DroneLink:
+    """Open one real link with cflib (blocks up to ``timeout_s``)."""
+    import cflib.crtp  # the deploy extra
+    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+
+    cflib.crtp.init_drivers()
+    scf = SyncCrazyflie(cfg.uri, cf=Crazyflie(rw_cache=None))
+    err: list[BaseException] = []
+
+    def open_link() -> None:
+        try:
+            scf.open_link()
+        except Exception as e:  # cflib raises plain Exception for a failed link
+            err.append(e)
+
+    t = threading.Thread(target=open_link, daemon=True)
+    t.start()
+    t.join(timeout_s)
+    if t.is_alive() or err or not scf.is_link_open():
+        if scf.is_link_open():
+            scf.close_link()
+        why = _short(str(err[0])) if err else f"no answer within {timeout_s:g} s"
+        raise LinkError(f"{cfg.id} ({cfg.uri}): {why}")
+    types, problems = param_check(scf.cf, cfg.params)
+    if problems:
+        scf.close_link()  # on the ground: nothing flies with a parameter it does not have
+        raise LinkError(f"{cfg.id} ({cfg.uri}): firmware parameters: " + "; ".join(problems))
+    return DroneLink(cfg, scf.cf, scf.close_link, types)
+
+
+def connect_fleet(
+    fleet: Fleet, factory: LinkFactory, *, allow_partial: bool
+) -> tuple[dict[str, DroneLink], dict[str, str]]:
+    """Open every enabled drone in parallel.
+
+    Returns ``(links, failures)``. When a drone fails and ``allow_partial`` is False, every link
+    opened so far is closed (the drones are on the ground) and `LinkError` names the failures.
+    """
+    links: dict[str, DroneLink] = {}
+    failures: dict[str, str] = {}
+    lock = threading.Lock()
+
+    def one(cfg: DroneConfig) -> None:
+        try:
+            link = factory(cfg, fleet.safety.link_timeout_s)
+        except Exception as e:  # any failure of one link is reported by id, never swallowed
+            with lock:
+                failures[cfg.id] = str(e)
+            return
+        with lock:
+            links[cfg.id] = link
+
+    threads = [threading.Thread(target=one, args=(d,), daemon=True) for d in fleet.enabled]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if failures and not allow_partial:
+        for link in links.values():
+            link.close()
+        raise LinkError(
+            "could not connect " + "; ".join(f"{k}: {v}" for k, v in sorted(failures.items()))
+        )
+    for d, why in sorted(failures.items()):
+        log.warning("flying without %s: %s", d, why)
+    return links, failures
