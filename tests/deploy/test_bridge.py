@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from deploy.bridge import Bridge
-from deploy.link import LinkError, connect_fleet
 from deploy.fleet import parse_fleet
+from deploy.link import LinkError, connect_fleet
 from deploy.safety import Action
 from tests.support.crazyflies import factory
 

@@ -6,8 +6,8 @@ import os
 
 import pytest
 
-from deploy.link import cflib_factory
 from deploy.fleet import parse_fleet
+from deploy.link import cflib_factory
 
 pytestmark = pytest.mark.hardware
 

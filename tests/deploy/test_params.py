@@ -3,8 +3,8 @@ cflib's real udp:// driver to a simulated Crazyflie, before anything flies."""
 
 import pytest
 
-from deploy.link import LinkError, cflib_factory
 from deploy.fleet import parse_fleet
+from deploy.link import LinkError, cflib_factory
 from sim_crazyflie import SimFleet, VehicleSpec
 from tests.support.ports import free_udp_port
 
