@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import socket
 import statistics
 import sys
 import threading
@@ -34,9 +35,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.ops import build_command, send_command
-from deploy.bridge import Bridge, DroneLink, cflib_factory
+from deploy.bridge import Bridge
 from deploy.cli import _FlightBus
 from deploy.fleet import parse_fleet
+from deploy.link import DroneLink, cflib_factory
+from runtime.children import free_endpoint, free_port
 from runtime.process import BadMessages
 from runtime.session import BusConfig, open_session, router_config
 from sim_crazyflie import SimFleet, VehicleSpec
@@ -52,21 +55,13 @@ class _QuietLink(DroneLink):
         return None
 
 
-def _free_port(kind: int) -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _percentile(xs: list[float], q: float) -> float:
     return float(np.percentile(np.array(xs), q))
 
 
 def run(trials: int) -> dict:
-    endpoint = f"tcp/127.0.0.1:{_free_port(1)}"
-    port = _free_port(2)
+    endpoint = free_endpoint()
+    port = free_port(socket.SOCK_DGRAM)
     fleet = parse_fleet(
         {
             "types": {"t": {}},
@@ -81,7 +76,7 @@ def run(trials: int) -> dict:
         },
         "benchmark",
     )
-    import cflib.crtp
+    import cflib.crtp  # the deploy extra
 
     cflib.crtp.init_drivers()
     sim = SimFleet([VehicleSpec("cf1", port, (2.0, 2.0, 0.0))]).start()

@@ -2,8 +2,6 @@
 router in the test process, and the world and the agents started as real processes."""
 
 import json
-import os
-import socket
 import subprocess
 import sys
 import threading
@@ -12,18 +10,11 @@ from pathlib import Path
 
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, SchemaError, decode
+from runtime.children import child_env, free_endpoint
 from runtime.session import BusConfig, open_session, router_config
 from tests.support.clis import stop_all
 
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-def child_env():
-    return {**os.environ, "PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1"}
+__all__ = ["Bus", "child_env", "free_endpoint"]  # the tests take the helpers from here too
 
 
 class Bus:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import socket
 
+from runtime.children import free_port
+
 _handed_out: set[int] = set()
 
 
@@ -11,9 +13,7 @@ def free_udp_port() -> int:
     """A loopback UDP port that was free a moment ago and was not handed out before in this
     session (so a link still closing from an earlier test cannot reach a new vehicle)."""
     while True:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
+        port = free_port(socket.SOCK_DGRAM)
         if port not in _handed_out:
             _handed_out.add(port)
             return port
