@@ -42,9 +42,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
-import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -53,24 +52,20 @@ import time
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from team import Statuses, Team, crossing_file  # this folder
+
+from agent.node import _Inbox, plan_qos
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, Array, Plan, SchemaError, decode, encode
+from runtime.children import child_env, free_endpoint
+from runtime.process import BadMessages, guarded
 from runtime.session import BusConfig, open_session, router_config
 
 H = 20
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-def _env() -> dict[str, str]:
-    return {**os.environ, "PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 # --- 1. latency between two processes -----------------------------------------------------------
@@ -96,8 +91,6 @@ def publisher(endpoint: str, mode: str, count: int, period_s: float) -> None:
             )
         )
     )
-    from agent.node import plan_qos
-
     with open_session(BusConfig(connect=(endpoint,))) as s:
         pub = s.declare_publisher(_pair_key(mode), **plan_qos(False))  # as agents publish
         time.sleep(1.0)  # let the subscriber's declaration arrive
@@ -135,11 +128,6 @@ def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
     """The latencies [ms] of ``count`` messages from a publisher process, in ``mode``: *ours*
     the agent's inbox (free clock), timed as it times them; *decoded* timed once decoded and
     checked on the subscription's thread; *raw* the bytes' stamp on arrival."""
-    import logging
-
-    from agent.node import _Inbox
-    from runtime.process import BadMessages, guarded
-
     log = logging.getLogger("bench")
     lat: list[float] = []
     done, stop = threading.Event(), threading.Event()
@@ -173,7 +161,7 @@ def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
         if mode == "ours":
             threading.Thread(target=planner, daemon=True).start()
         child = subprocess.Popen(
-            [sys.executable, __file__, "--publisher", endpoint, mode, str(count)], env=_env()
+            [sys.executable, __file__, "--publisher", endpoint, mode, str(count)], env=child_env()
         )
         done.wait(timeout=60 + count * 0.01)
         stop.set()
@@ -209,8 +197,6 @@ def receive_publisher(endpoint: str, qos: str, pattern: str) -> None:
     """Child process: publish plans from 20 senders in 9 cells at `RECEIVE_RATE` until killed,
     as agents publish them in the free clock (``qos`` "agent", `plan_qos`) or batched by Zenoh
     ("batched"); all 20 at once every 50 ms (``pattern`` "burst") or one at a time ("spread")."""
-    from agent.node import plan_qos
-
     opts = {**plan_qos(False), **({"express": False} if qos == "batched" else {})}
     spread = pattern == "spread"
     rng = np.random.default_rng(0)
@@ -244,11 +230,6 @@ def receive_publisher(endpoint: str, qos: str, pattern: str) -> None:
 def receiver(endpoint: str, mode: str, seconds: float) -> None:
     """Child process: receive the plans on 9 cell subscriptions for ``seconds`` (after 2 s to
     settle) and print ``<plans> <CPU seconds of this process>``."""
-    import logging
-
-    from agent.node import _Inbox
-    from runtime.process import BadMessages, guarded
-
     log = logging.getLogger("bench")
     got = [0]
     inbox = _Inbox("bench", H, BadMessages(log), rounds=mode == "on-arrival")
@@ -275,8 +256,6 @@ def receiver(endpoint: str, mode: str, seconds: float) -> None:
 
     with open_session(BusConfig(connect=(endpoint,))) as s:
         if mode == "drained":
-            import zenoh
-
             subs = [
                 s.declare_subscriber(keys.plans_in(f"c{c}_0"), zenoh.handlers.RingChannel(512))
                 for c in range(9)
@@ -304,7 +283,7 @@ def measure_receive(endpoint: str, seconds: float, blocks: int, pattern: str = "
         for qos in ("agent", "batched"):
             pub = subprocess.Popen(
                 [sys.executable, __file__, "--receive-publisher", endpoint, qos, pattern],
-                env=_env(),
+                env=child_env(),
             )
             try:
                 time.sleep(3.0)  # its start (imports, session) is not the first receiver's
@@ -313,7 +292,7 @@ def measure_receive(endpoint: str, seconds: float, blocks: int, pattern: str = "
                         continue
                     out = subprocess.run(
                         [sys.executable, __file__, "--receiver", endpoint, mode, str(seconds)],
-                        env=_env(),
+                        env=child_env(),
                         capture_output=True,
                         text=True,
                         timeout=60 + seconds,
@@ -372,22 +351,6 @@ def scenario_file(path: Path, n: int) -> Path:
     return path
 
 
-def crossing_file(path: Path, n: int) -> Path:
-    """The shipped crossing-N scenario (crossing traffic in a cluttered square, H = 10, so that
-    neighbourhoods bound what each agent hears), flown for as long as the benchmark runs."""
-    from importlib import resources
-
-    from scenario.files import _SCENARIO_DIR
-
-    text = resources.files(_SCENARIO_DIR).joinpath(f"crossing-{n}.toml").read_text()
-    forever = "stop_at_goal = false\nsteps = 100000"
-    text, n_sub = re.subn(r"(?m)^steps = .*$", forever, text, count=1)
-    if n_sub != 1:
-        raise SystemExit(f"crossing-{n}.toml: no steps line to lengthen")
-    path.write_text(text)
-    return path
-
-
 def _proc_sample(pids: list[int]) -> tuple[float, float]:
     """Total CPU seconds and mean RSS [MB] of ``pids`` from /proc."""
     cpu, rss = 0.0, []
@@ -403,115 +366,51 @@ def _proc_sample(pids: list[int]) -> tuple[float, float]:
     return cpu, float(np.mean(rss)) if rss else 0.0
 
 
-class Statuses:
-    """The latest status of each agent, filled from a subscription on `keys.ALL_STATUS`
-    (`on_sample`); a status that does not decode is skipped."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._latest: dict[str, AgentStatus] = {}
-
-    def on_sample(self, sample) -> None:
-        try:
-            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
-        except SchemaError:
-            return
-        with self._lock:
-            self._latest[st.agent_id] = st
-
-    def snapshot(self) -> dict[str, AgentStatus]:
-        with self._lock:
-            return dict(self._latest)
-
-    @staticmethod
-    def per_second(
-        before: dict[str, AgentStatus], after: dict[str, AgentStatus], count: str
-    ) -> list[float]:
-        """Each agent's ``count`` (a status field that counts up) a second between two
-        snapshots, timed by the statuses' own stamps (a status comes every 0.5 s: timing the
-        counts by the window would be off by up to that much)."""
-        return [
-            (getattr(s, count) - getattr(before[a], count))
-            / ((s.stamp_ns - before[a].stamp_ns) / 1e9)
-            for a, s in after.items()
-            if a in before and s.stamp_ns > before[a].stamp_ns
-        ]
-
-    def all_plan(self, n: int) -> bool:
-        """Whether ``n`` agents report and every one has published a few plans."""
-        snap = self.snapshot()
-        return len(snap) == n and all(s.plan_seq > 5 for s in snap.values())
-
-
 def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
-    ep = free_endpoint()
+    """Section 3 for ``n`` agents with ``rate_cap_hz`` (0: off): their plans/s, updates/s,
+    peer plans heard, CPU share and memory, and the peer-plan latencies they report."""
     scen = (
         scenario_file(tmp / f"bench{n}.toml", n)
         if n <= 5
         else crossing_file(tmp / f"crossing{n}.toml", n)
     )
-    statuses = Statuses()
-    bus = ["--connect", ep]
-    procs = []
-    with open_session(router_config(ep)) as router:
-        router.declare_subscriber(keys.ALL_STATUS, statuses.on_sample)
-        try:
-            procs.append(
-                subprocess.Popen(
-                    [sys.executable, "-m", "sim_world.process", "--scenario", str(scen), *bus],
-                    env=_env(),
-                    stderr=open(tmp / f"world{n}.log", "w"),
-                )
-            )
-            for i in range(n):
-                procs.append(
-                    subprocess.Popen(
-                        [
-                            sys.executable,
-                            "-m",
-                            "agent.node",
-                            "--id",
-                            f"cf{i + 1}",
-                            "--scenario",
-                            str(scen),
-                            "--max-rate-hz",
-                            str(rate_cap_hz),
-                            *bus,
-                        ],
-                        env=_env(),
-                        stderr=open(tmp / f"cf{i + 1}-{n}.log", "w"),
-                    )
-                )
-            t_end = time.monotonic() + 120 + 5 * n
-            while time.monotonic() < t_end:  # wait until every agent plans
-                if statuses.all_plan(n):
-                    break
-                time.sleep(0.1)
-            start = statuses.snapshot()
-            agent_pids = [p.pid for p in procs[1:]]
-            cpu0, _ = _proc_sample(agent_pids)
-            t0 = time.monotonic()
-            time.sleep(seconds)
-            snap = statuses.snapshot()
-            elapsed = time.monotonic() - t0
-            cpu1, rss = _proc_sample(agent_pids)
-        finally:
-            for p in procs:
-                p.terminate()
-            for p in procs:
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+    logs = tmp / f"logs-{n}-{rate_cap_hz:g}"
+    logs.mkdir()
+    ids = [f"cf{i + 1}" for i in range(n)]
+    agent_args = ["--scenario", str(scen), "--max-rate-hz", str(rate_cap_hz)]
+    with Team(scen, ids, logs, agent_args=agent_args) as team:
+        team.wait_planning(120 + 5 * n)  # the count of those that report is checked below
+        start = team.statuses.snapshot()
+        cpu0, _ = _proc_sample(team.agent_pids())
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        snap = team.statuses.snapshot()
+        elapsed = time.monotonic() - t0
+        cpu1, rss = _proc_sample(team.agent_pids())
     if len(snap) < n:
-        logs = [tmp / f"world{n}.log", *sorted(tmp.glob(f"cf*-{n}.log"))[:2]]
-        said = "\n".join(f"--- {p.name}\n{p.read_text()[-800:]}" for p in logs)
+        said = "\n".join(
+            f"--- {p.name}\n{p.read_text()[-800:]}" for p in map(team.log, ["world", *ids[:2]])
+        )
         raise SystemExit(f"{n} agents: only {len(snap)} reported a status\n{said}")
+    return _system_result(n, rate_cap_hz, elapsed, start, snap, (cpu1 - cpu0, rss))
+
+
+def _system_result(
+    n: int,
+    rate_cap_hz: float,
+    elapsed: float,
+    start: dict[str, AgentStatus],
+    snap: dict[str, AgentStatus],
+    cpu_rss: tuple[float, float],
+) -> dict:
+    """One row of section 3 from the statuses at the start and end of the window, and the
+    agents' CPU seconds in it and mean RSS [MB]."""
     rates = Statuses.per_second(start, snap, "plan_seq")
     heard = Statuses.per_second(start, snap, "peer_plans_received")
     updates = [s.plan_rate_hz for s in snap.values()]
     p50 = [s.peer_latency_p50_ms for s in snap.values() if s.peer_latency_p50_ms is not None]
     p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms is not None]
+    cpu_s, rss = cpu_rss
     return {
         "agents": n,
         "rate_cap_hz": rate_cap_hz,
@@ -521,7 +420,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
         "updates_per_s_min": round(min(updates), 1),
         "updates_per_s_median": round(float(np.median(updates)), 1),
         "peer_plans_heard_per_s_median": round(float(np.median(heard)), 1),
-        "cpu_per_agent_pct": round(100 * (cpu1 - cpu0) / elapsed / max(n, 1), 1),
+        "cpu_per_agent_pct": round(100 * cpu_s / elapsed / max(n, 1), 1),
         "rss_mb_per_agent": round(rss, 1),
         "latency_p50_ms_median": round(float(np.median(p50)), 3),
         "latency_p99_ms_median": round(float(np.median(p99)), 3),
@@ -677,6 +576,7 @@ def print_systems(systems: list[dict]) -> None:
             f"{s['latency_p99_ms_median']:.3f} ms (max {s['latency_p99_ms_max']:.3f})"
         )
         print(f"  {s['agents']:>2} agents, cap {cap:>5}: {rate}; {lat}")
+
 
 if __name__ == "__main__":
     sys.exit(main())

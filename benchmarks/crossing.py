@@ -46,10 +46,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bus import Statuses, crossing_file, free_endpoint  # noqa: E402
+from team import Statuses, Team, crossing_file  # noqa: E402 (this folder)
 
-from bus_schemas import keys  # noqa: E402
-from runtime.session import open_session, router_config  # noqa: E402
+from scenario.files import load_scenario  # noqa: E402
 
 WINDOW_S = 5.0
 
@@ -60,86 +59,50 @@ def _host_cpu() -> tuple[int, int, int]:
     return sum(f[:8]), f[3] + f[4], f[7]
 
 
+def _window(statuses: Statuses) -> dict:
+    """One window of `WINDOW_S`: the agents' peer-plan p99, plans/s, updates/s and plans heard,
+    and the host's idle and stolen CPU."""
+    before = statuses.snapshot()
+    h0 = _host_cpu()
+    time.sleep(WINDOW_S)
+    h1 = _host_cpu()
+    snap = statuses.snapshot()
+    p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms]
+    plans = Statuses.per_second(before, snap, "plan_seq")
+    heard = Statuses.per_second(before, snap, "peer_plans_received")
+    updates = [s.plan_rate_hz for s in snap.values()]
+    ticks = max(1, h1[0] - h0[0])
+    busy_cores = (1 - (h1[1] - h0[1]) / ticks) * (os.cpu_count() or 1)
+    return {
+        "p99_ms_median": float(np.median(p99)) if p99 else None,
+        "p99_ms_max": float(np.max(p99)) if p99 else None,
+        "plans_per_s_min": min(plans, default=0.0),
+        "plans_per_s_median": float(np.median(plans)) if plans else 0.0,
+        "updates_per_s_min": min(updates, default=0.0),
+        "updates_per_s_median": float(np.median(updates)) if updates else 0.0,
+        "idle_pct": 100 * (h1[1] - h0[1]) / ticks,
+        "steal_pct": 100 * (h1[2] - h0[2]) / ticks,
+        # None: a revision whose statuses do not count what they hear
+        "heard_per_s_median": float(np.median(heard)) if any(heard) else None,
+        # the machine's busy CPU (everything: planning too) per plan heard
+        "busy_us_per_plan_heard": busy_cores / sum(heard) * 1e6 if sum(heard) > 0 else None,
+    }
+
+
 def run(
     ids: list[str], seconds: float, code: Path, scenario: Path, logs: Path, agent_args: list[str]
 ) -> list[dict]:
     """One run of the world and the agents ``ids`` (with ``agent_args``) from the code in
     ``code``; its windows."""
-    n = len(ids)
-    env = {
-        **os.environ,
-        "PYTHONUNBUFFERED": "1",
-        "OPENBLAS_NUM_THREADS": "1",
-        "PYTHONPATH": str(code),
-    }
-    ep = free_endpoint()
-    statuses = Statuses()
-
-    def start(args: list[str], log: str) -> subprocess.Popen:
-        with open(logs / log, "w") as err:  # the child keeps its own descriptor
-            return subprocess.Popen(
-                [sys.executable, "-m", *args, "--scenario", str(scenario), "--connect", ep],
-                env=env,
-                cwd=code,  # `-m` looks here first: the code under test, not this checkout
-                stderr=err,
-            )
-
-    procs: list[subprocess.Popen] = []
-    windows: list[dict] = []
-    with open_session(router_config(ep)) as router:
-        router.declare_subscriber(keys.ALL_STATUS, statuses.on_sample)
-        try:
-            procs.append(start(["sim_world.process"], "world.log"))
-            procs += [start(["agent.node", "--id", a, *agent_args], f"{a}.log") for a in ids]
-            deadline = time.monotonic() + 120 + 5 * n
-            while True:  # until every agent plans
-                if statuses.all_plan(n):
-                    break
-                if time.monotonic() > deadline:
-                    got = len(statuses.snapshot())
-                    raise SystemExit(f"only {got} of {n} agents planned; logs in {logs}")
-                if any(p.poll() is not None for p in procs):
-                    raise SystemExit(f"a process exited before the team planned; logs in {logs}")
-                time.sleep(0.2)
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < seconds:
-                before = statuses.snapshot()
-                h0 = _host_cpu()
-                time.sleep(WINDOW_S)
-                h1 = _host_cpu()
-                snap = statuses.snapshot()
-                p99 = [s.peer_latency_p99_ms for s in snap.values() if s.peer_latency_p99_ms]
-                plans = Statuses.per_second(before, snap, "plan_seq")
-                heard = Statuses.per_second(before, snap, "peer_plans_received")
-                updates = [s.plan_rate_hz for s in snap.values()]
-                ticks = max(1, h1[0] - h0[0])
-                busy_cores = (1 - (h1[1] - h0[1]) / ticks) * (os.cpu_count() or 1)
-                windows.append(
-                    {
-                        "p99_ms_median": float(np.median(p99)) if p99 else None,
-                        "p99_ms_max": float(np.max(p99)) if p99 else None,
-                        "plans_per_s_min": min(plans, default=0.0),
-                        "plans_per_s_median": float(np.median(plans)) if plans else 0.0,
-                        "updates_per_s_min": min(updates, default=0.0),
-                        "updates_per_s_median": float(np.median(updates)) if updates else 0.0,
-                        "idle_pct": 100 * (h1[1] - h0[1]) / ticks,
-                        "steal_pct": 100 * (h1[2] - h0[2]) / ticks,
-                        # None: a revision whose statuses do not count what they hear
-                        "heard_per_s_median": float(np.median(heard)) if any(heard) else None,
-                        # the machine's busy CPU (everything: planning too) per plan heard
-                        "busy_us_per_plan_heard": busy_cores / sum(heard) * 1e6
-                        if sum(heard) > 0
-                        else None,
-                    }
-                )
-        finally:
-            for p in procs:
-                p.terminate()
-            for p in procs:
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+    agent_args = ["--scenario", str(scenario), *agent_args]
+    with Team(scenario, ids, logs, agent_args=agent_args, code=code) as team:
+        why = team.wait_planning(120 + 5 * len(ids))
+        if why:
+            raise SystemExit(f"{why}; logs in {logs}")
+        windows: list[dict] = []
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            windows.append(_window(team.statuses))
     return windows
 
 
@@ -147,8 +110,6 @@ def warm_up(code: Path, scenario: Path, logs: Path) -> None:
     """The world and one agent of each prior in the scenario alone, until they plan: numba
     compiles the kernels of ``code`` into its cache once, not in fifty processes at once (a
     fresh export has no cache)."""
-    from scenario.files import load_scenario
-
     first: dict[object, str] = {}
     for a in load_scenario(scenario).agents:
         first.setdefault(a.prior, a.id)
@@ -188,7 +149,7 @@ def summary(code: str, windows: list[dict], goal_ms: float) -> dict:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -205,6 +166,54 @@ def main(argv: list[str] | None = None) -> int:
         help="every agent's rate cap (default: the agents' own); 5 holds them at one a step",
     )
     ap.add_argument("--json", action="store_true")
+    return ap
+
+
+def _export(rev: str, into: Path) -> Path:
+    """Revision ``rev`` of this repository, exported into ``into`` (`git archive`)."""
+    into.mkdir()
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], capture_output=True)
+    if archive.returncode:
+        raise SystemExit(f"git archive {rev}: {archive.stderr.decode().strip()}")
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    return into
+
+
+def _print_run(name: str, res: dict, goal: float) -> None:
+    print(
+        f"{name}: median window {res['median_window_p99_ms']} ms, worst window "
+        f"{res['worst_window_p99_ms']} ms, worst agent {res['worst_agent_p99_ms']} "
+        f"ms, {res['windows_over_goal']}/{res['windows']} windows over {goal:g} "
+        f"ms; plans/s min {res['plans_per_s_min']}, updates/s median "
+        f"{res['updates_per_s_median']}, idle {res['idle_pct_median']}%, steal "
+        f"max {res['steal_pct_max']}%; plans heard/s per agent "
+        f"{res['heard_per_s_median']}, busy µs per plan heard "
+        f"{res['busy_us_per_plan_heard_median']}",
+        flush=True,
+    )
+
+
+RATIO_KEYS = (
+    "median_window_p99_ms",
+    "worst_window_p99_ms",
+    "busy_pct_median",
+    "busy_us_per_plan_heard_median",
+)
+
+
+def _ratios(runs: list[dict], against: str) -> dict[str, float]:
+    """Ours / theirs of the median over each version's runs, for each of `RATIO_KEYS`."""
+    out = {}
+    for key in RATIO_KEYS:
+        ours = [r[key] for r in runs if r["code"] == "this checkout" and r[key]]
+        theirs = [r[key] for r in runs if r["code"] == against and r[key]]
+        if ours and theirs:
+            out[f"ratio_{key}"] = round(float(np.median(ours) / np.median(theirs)), 2)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _parser()
     args = ap.parse_args(argv)
     if args.max_rate_hz is not None and args.max_rate_hz <= 0:
         ap.error("--max-rate-hz must be positive")
@@ -215,17 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         tmp_path = Path(tmp)
         versions = [("this checkout", ROOT)]
         if args.against:
-            theirs = tmp_path / "against"
-            theirs.mkdir()
-            archive = subprocess.run(
-                ["git", "-C", str(ROOT), "archive", args.against],
-                capture_output=True,
-                check=False,
-            )
-            if archive.returncode:
-                raise SystemExit(f"git archive {args.against}: {archive.stderr.decode().strip()}")
-            subprocess.run(["tar", "-x", "-C", str(theirs)], input=archive.stdout, check=True)
-            versions.append((args.against, theirs))
+            versions.append((args.against, _export(args.against, tmp_path / "against")))
         scenario = crossing_file(tmp_path / f"crossing-{args.agents}.toml", args.agents)
         ids = [f"cf{i + 1}" for i in range(args.agents)]
         for i, (_, code) in enumerate(versions):
@@ -235,41 +234,20 @@ def main(argv: list[str] | None = None) -> int:
             for name, code in versions if k % 2 == 0 else versions[::-1]:
                 logs = tmp_path / f"logs-{len(runs)}"
                 logs.mkdir()
-                windows = run(ids, args.seconds, code, scenario, logs, agent_args)
-                res = summary(name, windows, goal)
+                res = summary(name, run(ids, args.seconds, code, scenario, logs, agent_args), goal)
                 runs.append(res)
                 if not args.json:
-                    print(
-                        f"{name}: median window {res['median_window_p99_ms']} ms, worst window "
-                        f"{res['worst_window_p99_ms']} ms, worst agent {res['worst_agent_p99_ms']} "
-                        f"ms, {res['windows_over_goal']}/{res['windows']} windows over {goal:g} "
-                        f"ms; plans/s min {res['plans_per_s_min']}, updates/s median "
-                        f"{res['updates_per_s_median']}, idle {res['idle_pct_median']}%, steal "
-                        f"max {res['steal_pct_max']}%; plans heard/s per agent "
-                        f"{res['heard_per_s_median']}, busy µs per plan heard "
-                        f"{res['busy_us_per_plan_heard_median']}",
-                        flush=True,
-                    )
+                    _print_run(name, res, goal)
+    for r in runs:
+        r["busy_pct_median"] = round(100.0 - r["idle_pct_median"], 1)
     out: dict = {
         "agents": args.agents,
         "seconds": args.seconds,
         "goal_ms": goal,
         "max_rate_hz": args.max_rate_hz,
         "runs": runs,
+        **(_ratios(runs, args.against) if args.against else {}),
     }
-    for r in runs:
-        r["busy_pct_median"] = round(100.0 - r["idle_pct_median"], 1)
-    if args.against:
-        for key in (
-            "median_window_p99_ms",
-            "worst_window_p99_ms",
-            "busy_pct_median",
-            "busy_us_per_plan_heard_median",
-        ):
-            ours = [r[key] for r in runs if r["code"] == "this checkout" and r[key]]
-            theirs = [r[key] for r in runs if r["code"] == args.against and r[key]]
-            if ours and theirs:
-                out[f"ratio_{key}"] = round(float(np.median(ours) / np.median(theirs)), 2)
     if args.json:
         print(json.dumps(out))
     elif args.against:

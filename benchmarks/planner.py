@@ -24,12 +24,15 @@ import argparse
 import json
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -91,7 +94,7 @@ def ours(case: Case, beta: float = 0.1) -> Callable[[], None]:
 
 
 def reference(case: Case, beta: float = 0.1) -> Callable[[], None]:
-    import torch
+    import torch  # the bench extra
     from pytorch_mppi import MPPI
 
     problem, A_bar = make_problem(case)
@@ -156,9 +159,6 @@ def informed(case: Case, model: Path, executor: str, beta: float = 0.1) -> Calla
 
 def random_mlp_onnx(path: Path, hidden: int, seed: int = 0) -> Path:
     """A 9-hidden-hidden-3 tanh MLP in the exported graph shape, with random weights."""
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
-
     rng = np.random.default_rng(seed)
     dims, inits, nodes, prev = [9, hidden, hidden, 3], [], [], "obs"
     for i in range(3):
@@ -218,27 +218,18 @@ def fit_linear(x: list[float], y: list[float]) -> tuple[float, float, float]:
     return float(a), float(b), 1.0 - ss_res / ss_tot if ss_tot else 1.0
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
-    ap.add_argument("--no-reference", action="store_true", help="time ours only")
-    args = ap.parse_args(argv)
-    reps, blocks = (10, 3) if args.quick else (40, 5)
-    with_ref = not args.no_reference
-    if with_ref:
-        try:
-            import pytorch_mppi  # noqa: F401
-            import torch  # noqa: F401
-        except ImportError as e:
-            print(
-                f"benchmark: the reference needs the bench extra ({e}); "
-                "pip install -e '.[bench]', or pass --no-reference",
-                file=sys.stderr,
-            )
-            return 2
+def _reference_missing() -> str:
+    """Why the reference cannot run ("" if it can): pytorch_mppi and torch are the bench extra."""
+    try:
+        import pytorch_mppi  # noqa: F401  (the bench extra)
+        import torch  # noqa: F401  (the bench extra)
+    except ImportError as e:
+        return str(e)
+    return ""
+
+
+def time_cases(with_ref: bool, reps: int, blocks: int) -> list[dict]:
+    """Ours (and pytorch_mppi with ``with_ref``) on `MAIN`, `SWEEP_D` and `SWEEP_N` [ms]."""
     cases = []
     for case in [MAIN, *SWEEP_D, *SWEEP_N]:
         fns = {"ours": ours(case)}
@@ -257,8 +248,11 @@ def main(argv: list[str] | None = None) -> int:
                 "ratio": None if ref is None else round(ref / t["ours"], 2),
             }
         )
-    import tempfile
+    return cases
 
+
+def time_informed(reps: int, blocks: int) -> list[dict]:
+    """The informed prior on `MAIN`, compiled against onnxruntime, for two model sizes [ms]."""
     informed_cases = []
     with tempfile.TemporaryDirectory() as tmp:
         models = [
@@ -283,21 +277,10 @@ def main(argv: list[str] | None = None) -> int:
                     "ratio": round(t["onnxruntime"] / t["compiled"], 2),
                 }
             )
-    by = {c["name"]: c for c in cases}
-    lin_d = fit_linear([c.D for c in SWEEP_D], [by[c.name]["ours_ms"] for c in SWEEP_D])
-    lin_n = fit_linear([c.agents for c in SWEEP_N], [by[c.name]["ours_ms"] for c in SWEEP_N])
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "cases": cases,
-                    "informed_cases": informed_cases,
-                    "linear_in_D": dict(zip(("a_ms", "b_ms", "r2"), lin_d, strict=True)),
-                    "linear_in_agents": dict(zip(("a_ms", "b_ms", "r2"), lin_n, strict=True)),
-                }
-            )
-        )
-        return 0
+    return informed_cases
+
+
+def print_table(cases: list[dict], informed_cases: list[dict], lin_d: tuple, lin_n: tuple) -> None:
     print(f"{'case':<44} {'ours ms':>9} {'pytorch_mppi ms':>16} {'ratio':>7}")
     for c in cases:
         ref = "-" if c["pytorch_mppi_ms"] is None else f"{c['pytorch_mppi_ms']:.3f}"
@@ -315,6 +298,44 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"ours vs agents: {lin_n[0]:.3f} ms + {1e3 * lin_n[1]:.3f} us/agent,  R^2 = {lin_n[2]:.4f}"
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
+    ap.add_argument("--no-reference", action="store_true", help="time ours only")
+    args = ap.parse_args(argv)
+    reps, blocks = (10, 3) if args.quick else (40, 5)
+    with_ref = not args.no_reference
+    if with_ref and (missing := _reference_missing()):
+        print(
+            f"benchmark: the reference needs the bench extra ({missing}); "
+            "pip install -e '.[bench]', or pass --no-reference",
+            file=sys.stderr,
+        )
+        return 2
+    cases = time_cases(with_ref, reps, blocks)
+    informed_cases = time_informed(reps, blocks)
+    by = {c["name"]: c for c in cases}
+    lin_d = fit_linear([c.D for c in SWEEP_D], [by[c.name]["ours_ms"] for c in SWEEP_D])
+    lin_n = fit_linear([c.agents for c in SWEEP_N], [by[c.name]["ours_ms"] for c in SWEEP_N])
+    if args.json:
+        linear = ("a_ms", "b_ms", "r2")
+        print(
+            json.dumps(
+                {
+                    "cases": cases,
+                    "informed_cases": informed_cases,
+                    "linear_in_D": dict(zip(linear, lin_d, strict=True)),
+                    "linear_in_agents": dict(zip(linear, lin_n, strict=True)),
+                }
+            )
+        )
+        return 0
+    print_table(cases, informed_cases, lin_d, lin_n)
     return 0
 
 

@@ -20,8 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,19 +27,16 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from team import Team  # noqa: E402 (this folder)
 
 from coordinator.ops import build_command, send_command  # noqa: E402
-from runtime.session import BusConfig, open_session, router_config  # noqa: E402
+from runtime.session import BusConfig, open_session  # noqa: E402
 from scenario.files import load_scenario  # noqa: E402
 
 CLK = os.sysconf("SC_CLK_TCK")
 PAGE = os.sysconf("SC_PAGE_SIZE")
-
-
-def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def _sample(pid: int) -> tuple[float, float] | None:
@@ -56,51 +51,27 @@ def _sample(pid: int) -> tuple[float, float] | None:
 
 
 def soak(scenario: str, minutes: float, period_s: float = 10.0) -> dict:
+    """Fly ``scenario``'s team for ``minutes``, a new goal every 20 s, and sample every
+    process's RSS and CPU every ``period_s`` (`report`)."""
     s = load_scenario(scenario)
-    ep = _free_endpoint()
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-    bus = ["--connect", ep]
-    with tempfile.TemporaryDirectory(prefix="ibr-soak-") as tmp, open_session(router_config(ep)):
-        procs = {
-            "world": subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "sim_world.process",
-                    "--scenario",
-                    scenario,
-                    "--steps",
-                    "100000",
-                    *bus,
-                ],
-                stdout=subprocess.DEVNULL,
-                stderr=open(Path(tmp) / "world.log", "w"),
-                env=env,
-            )
-        }
-        for a in s.ids:
-            procs[a] = subprocess.Popen(
-                [sys.executable, "-m", "agent.node", "--id", a, *bus],
-                stdout=subprocess.DEVNULL,
-                stderr=open(Path(tmp) / f"{a}.log", "w"),
-                env=env,
-            )
-        samples: dict[str, list[tuple[float, float, float]]] = {k: [] for k in procs}
+    with (
+        tempfile.TemporaryDirectory(prefix="ibr-soak-") as tmp,
+        Team(scenario, s.ids, Path(tmp), world_args=["--steps", "100000"]) as team,
+    ):
+        samples: dict[str, list[tuple[float, float, float]]] = {k: [] for k in team.procs}
         lo, hi = s.obstacles.bounds[:3] + 0.5, s.obstacles.bounds[3:] - 0.5
         t0 = time.monotonic()
         t_end = t0 + 60 * minutes
         next_sample, next_goal, flip = t0, t0 + 20, False
-        with open_session(BusConfig(connect=(ep,))) as session:
+        with open_session(BusConfig(connect=(team.endpoint,))) as session:
             while time.monotonic() < t_end:
                 now = time.monotonic()
-                dead = {k: p.returncode for k, p in procs.items() if p.poll() is not None}
+                dead = team.exited()
                 if dead:
-                    logs = "".join(
-                        f"--- {k}\n{(Path(tmp) / f'{k}.log').read_text()[-800:]}" for k in dead
-                    )
+                    logs = "".join(f"--- {k}\n{team.log(k).read_text()[-800:]}" for k in dead)
                     raise RuntimeError(f"soak: processes died: {dead}\n{logs}")
                 if now >= next_sample:
-                    for k, p in procs.items():
+                    for k, p in team.procs.items():
                         got = _sample(p.pid)
                         if got is not None:
                             samples[k].append((now - t0, *got))
@@ -114,10 +85,6 @@ def soak(scenario: str, minutes: float, period_s: float = 10.0) -> dict:
                         print(f"soak: set-goal failed: {e}", file=sys.stderr)
                     next_goal += 20
                 time.sleep(0.2)
-        for p in procs.values():
-            p.terminate()
-        for p in procs.values():
-            p.wait(timeout=10)
     return report(samples, minutes)
 
 

@@ -46,7 +46,7 @@ import json
 import re
 import stat
 from collections.abc import Iterable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -73,14 +73,94 @@ ExtraPairs = tuple[tuple[str, str], ...]
 # --- the ACL ------------------------------------------------------------------------------------
 
 
-def _rule(rid: str, messages: list[str], flow: str, key_exprs: list[str]) -> dict[str, Any]:
-    return {
-        "id": rid,
-        "messages": messages,
-        "flows": [flow],
-        "permission": "allow",
-        "key_exprs": key_exprs,
-    }
+@dataclass(frozen=True)
+class Grant:
+    """One ACL rule: ``policy`` (``everyone``, a service, or ``agent.<id>``) may send
+    (``ingress``) or receive (``egress``) ``messages`` on ``key_exprs``; its id is
+    ``<policy>.<name>``."""
+
+    policy: str
+    name: str
+    messages: tuple[str, ...]
+    flow: str
+    key_exprs: tuple[str, ...]
+
+    def rule(self) -> dict[str, Any]:
+        return {
+            "id": f"{self.policy}.{self.name}",
+            "messages": list(self.messages),
+            "flows": [self.flow],
+            "permission": "allow",
+            "key_exprs": list(self.key_exprs),
+        }
+
+
+EVERYONE = "everyone"
+_PUBLISH = ("put", "delete")
+_TOKEN = ("liveliness_token",)
+_SERVE = ("declare_queryable", "reply")
+_ALL_KEYS = (f"{keys.PREFIX}/**",)
+
+# What everyone and each service may do (`acl_rules` says why), policy by policy, in order.
+SERVICE_GRANTS = (
+    Grant(
+        EVERYONE,
+        "read",
+        ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"),
+        "ingress",
+        _ALL_KEYS,
+    ),
+    Grant(
+        EVERYONE,
+        "receive",
+        (
+            "put",
+            "delete",
+            "liveliness_token",
+            "query",
+            "reply",
+            "declare_subscriber",
+            "declare_queryable",
+        ),
+        "egress",
+        _ALL_KEYS,
+    ),
+    Grant(EVERYONE, "query_map", ("query",), "ingress", (keys.WORLD_MAP,)),
+    Grant(
+        COORDINATOR,
+        "command",
+        ("query",),
+        "ingress",
+        (keys.WORLD_CMD, keys.DEPLOY_CMD, keys.ALL_AGENT_CMDS),
+    ),
+    Grant(WORLD, "publish", _PUBLISH, "ingress", (keys.WORLD_STATE,)),
+    Grant(WORLD, "serve", _SERVE, "ingress", (keys.WORLD_MAP, keys.WORLD_CMD)),
+    Grant(DEPLOY, "publish", _PUBLISH, "ingress", (keys.DEPLOY_STATUS,)),
+    Grant(DEPLOY, "alive", _TOKEN, "ingress", (keys.DEPLOY_ALIVE,)),
+    Grant(DEPLOY, "serve", _SERVE, "ingress", (keys.DEPLOY_CMD,)),
+)
+
+
+def agent_grants(a: str) -> tuple[Grant, ...]:
+    """What agent ``a`` may do: publish its plans and status, hold its token, serve its
+    commands."""
+    policy = f"agent.{a}"
+    return (
+        Grant(policy, "publish", _PUBLISH, "ingress", (keys.plans_of(a), keys.status(a))),
+        Grant(policy, "alive", _TOKEN, "ingress", (keys.alive(a),)),
+        Grant(policy, "serve", _SERVE, "ingress", (keys.agent_cmd(a),)),
+    )
+
+
+def _policies(grants: Iterable[Grant], subject_of: dict[str, str]) -> list[dict[str, Any]]:
+    """One policy per ``policy`` of ``grants`` (in their order), with its rules."""
+    rules: dict[str, list[str]] = {}
+    for g in grants:
+        rules.setdefault(g.policy, []).append(f"{g.policy}.{g.name}")
+    return [
+        {"id": policy, "rules": ids, "subjects": [subject_of[policy]]}
+        for policy, ids in rules.items()
+    ]
 
 
 def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
@@ -116,90 +196,21 @@ def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
     """
     ids = _agent_list(agent_ids)
     everyone = [*SERVICES, *ids]
-    all_keys = f"{keys.PREFIX}/**"
-    rules = [
-        _rule(
-            "everyone.read",
-            ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
-            "ingress",
-            [all_keys],
-        ),
-        _rule(
-            "everyone.receive",
-            [
-                "put",
-                "delete",
-                "liveliness_token",
-                "query",
-                "reply",
-                "declare_subscriber",
-                "declare_queryable",
-            ],
-            "egress",
-            [all_keys],
-        ),
-        _rule("everyone.query_map", ["query"], "ingress", [keys.WORLD_MAP]),
-        _rule(
-            "coordinator.command",
-            ["query"],
-            "ingress",
-            [keys.WORLD_CMD, keys.DEPLOY_CMD, keys.ALL_AGENT_CMDS],
-        ),
-        _rule("world.publish", ["put", "delete"], "ingress", [keys.WORLD_STATE]),
-        _rule(
-            "world.serve",
-            ["declare_queryable", "reply"],
-            "ingress",
-            [keys.WORLD_MAP, keys.WORLD_CMD],
-        ),
-        _rule("deploy.publish", ["put", "delete"], "ingress", [keys.DEPLOY_STATUS]),
-        _rule("deploy.alive", ["liveliness_token"], "ingress", [keys.DEPLOY_ALIVE]),
-        _rule("deploy.serve", ["declare_queryable", "reply"], "ingress", [keys.DEPLOY_CMD]),
-    ]
-    subjects = [
-        {"id": "role.everyone", "cert_common_names": everyone},
-        *({"id": f"id.{name}", "cert_common_names": [name]} for name in everyone),
-    ]
-    policies = [
-        {
-            "id": "everyone",
-            "rules": ["everyone.read", "everyone.receive", "everyone.query_map"],
-            "subjects": ["role.everyone"],
-        },
-        {"id": COORDINATOR, "rules": ["coordinator.command"], "subjects": ["id.coordinator"]},
-        {"id": WORLD, "rules": ["world.publish", "world.serve"], "subjects": ["id.world"]},
-        {
-            "id": DEPLOY,
-            "rules": ["deploy.publish", "deploy.alive", "deploy.serve"],
-            "subjects": ["id.deploy"],
-        },
-    ]
-    for a in ids:
-        rules += [
-            _rule(
-                f"agent.{a}.publish",
-                ["put", "delete"],
-                "ingress",
-                [keys.plans_of(a), keys.status(a)],
-            ),
-            _rule(f"agent.{a}.alive", ["liveliness_token"], "ingress", [keys.alive(a)]),
-            _rule(
-                f"agent.{a}.serve", ["declare_queryable", "reply"], "ingress", [keys.agent_cmd(a)]
-            ),
-        ]
-        policies.append(
-            {
-                "id": f"agent.{a}",
-                "rules": [f"agent.{a}.publish", f"agent.{a}.alive", f"agent.{a}.serve"],
-                "subjects": [f"id.{a}"],
-            }
-        )
+    grants = [*SERVICE_GRANTS, *(g for a in ids for g in agent_grants(a))]
+    subject_of = {
+        EVERYONE: "role.everyone",
+        **{name: f"id.{name}" for name in SERVICES},
+        **{f"agent.{a}": f"id.{a}" for a in ids},
+    }
     return {
         "enabled": True,
         "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
+        "rules": [g.rule() for g in grants],
+        "subjects": [
+            {"id": "role.everyone", "cert_common_names": everyone},
+            *({"id": f"id.{name}", "cert_common_names": [name]} for name in everyone),
+        ],
+        "policies": _policies(grants, subject_of),
     }
 
 
