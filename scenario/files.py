@@ -291,9 +291,8 @@ def _check_finite(source: str, raw: _File) -> None:
             raise _fail(source, f"agents[{i}].beta", f"must be finite, got {a.beta}")
 
 
-def _build(source: str, raw: _File) -> Scenario:
-    _check_finite(source, raw)
-    w, pl = raw.world, raw.planner
+def _obstacles(source: str, w: _World) -> Obstacles:
+    """The world's bounds, spheres and boxes, each box and the bounds non-empty."""
     lo, hi = np.array(w.bounds_min), np.array(w.bounds_max)
     if np.any(hi <= lo):
         raise _fail(
@@ -308,11 +307,15 @@ def _build(source: str, raw: _File) -> Scenario:
                 f"world.boxes[{i}].max",
                 f"must exceed min on every axis, got {_fmt(b.min)}..{_fmt(b.max)}",
             )
-    obstacles = Obstacles(
+    return Obstacles(
         spheres=np.array([[*s.center, s.radius] for s in w.spheres]).reshape(-1, 4),
         boxes=np.array([[*b.min, *b.max] for b in w.boxes]).reshape(-1, 6),
         bounds=np.concatenate([lo, hi]),
     )
+
+
+def _default_prior(source: str, pl: _Planner) -> PriorSpec:
+    """The planner section's prior, once its speeds and IBR order are checked."""
     if pl.speed_min_mps > pl.speed_max_mps:
         raise _fail(
             source,
@@ -324,70 +327,102 @@ def _build(source: str, raw: _File) -> Scenario:
             source, "planner.order", f"must be one of {', '.join(ORDERS)}, got {pl.order!r}"
         )
     try:
-        default_prior = parse_prior_spec(pl.prior)
+        return parse_prior_spec(pl.prior)
     except PriorSpecError as e:
         raise _fail(source, "planner.prior", str(e)) from None
 
+
+def _check_place(source: str, where: str, p: np.ndarray, obstacles: Obstacles, r: float) -> None:
+    """A start or goal ``p`` [m] lies inside the bounds and outside every obstacle, by the
+    drone's radius ``r`` [m]."""
+    lo, hi = obstacles.bounds[:3], obstacles.bounds[3:]
+    if np.any(p - r < lo) or np.any(p + r > hi):
+        raise _fail(
+            source,
+            where,
+            f"{_fmt(p)} is outside the bounds {_fmt(lo)}..{_fmt(hi)} "
+            f"(with the drone radius {r:g} m)",
+        )
+    if obstacle_distance(p, obstacles) < r:
+        raise _fail(source, where, f"{_fmt(p)} is inside an obstacle")
+
+
+def _agent(
+    source: str, i: int, a: _Agent, raw: _File, default_prior: PriorSpec, obstacles: Obstacles
+) -> AgentConfig:
+    """Agent ``agents[i]``, the planner section's values where it gives none."""
+    pl, where = raw.planner, f"agents[{i}]"
+    try:
+        validate_agent_id(a.id)
+    except InvalidAgentIdError as e:
+        raise _fail(source, f"{where}.id", str(e)) from None
+    for name in ("start", "goal"):
+        _check_place(
+            source,
+            f"{where}.{name}",
+            np.array(getattr(a, name)),
+            obstacles,
+            raw.world.drone_radius_m,
+        )
+    try:
+        prior = default_prior if a.prior is None else parse_prior_spec(a.prior)
+    except PriorSpecError as e:
+        raise _fail(source, f"{where}.prior", str(e)) from None
+    if prior.model is not None and not Path(prior.model).is_file():
+        raise _fail(
+            source,
+            f"{where}.prior",
+            f"model file {prior.model!r} not found (relative paths are taken from the "
+            "working directory)",
+        )
+    budget = pl.kl_budget_bits if a.kl_budget_bits is None else a.kl_budget_bits
+    if budget is not None:
+        try:
+            check_budget(budget, "kl_budget_bits")
+        except ValueError as e:
+            raise _fail(source, f"{where}.kl_budget_bits", str(e)) from None
+    return AgentConfig(
+        id=a.id,
+        kl_budget_bits=budget,
+        start=np.array(a.start),
+        goal=np.array(a.goal),
+        beta=pl.beta if a.beta is None else a.beta,
+        prior=prior,
+        num_samples=pl.num_samples if a.num_samples is None else a.num_samples,
+        group=a.group,
+    )
+
+
+def _agents(
+    source: str, raw: _File, default_prior: PriorSpec, obstacles: Obstacles
+) -> list[AgentConfig]:
+    """Every agent, their ids distinct and their starts apart by two drone radii."""
     agents: list[AgentConfig] = []
     seen: dict[str, int] = {}
-    r = w.drone_radius_m
     for i, a in enumerate(raw.agents):
-        try:
-            validate_agent_id(a.id)
-        except InvalidAgentIdError as e:
-            raise _fail(source, f"agents[{i}].id", str(e)) from None
-        if a.id in seen:
+        if a.id in seen:  # the first of them passed `_agent`: the id itself is valid
             raise _fail(
                 source, f"agents[{i}].id", f"duplicate id {a.id!r} (also agents[{seen[a.id]}])"
             )
         seen[a.id] = i
-        for name in ("start", "goal"):
-            p = np.array(getattr(a, name))
-            if np.any(p - r < lo) or np.any(p + r > hi):
-                raise _fail(
-                    source,
-                    f"agents[{i}].{name}",
-                    f"{_fmt(p)} is outside the bounds {_fmt(lo)}..{_fmt(hi)} "
-                    f"(with the drone radius {r:g} m)",
-                )
-            if obstacle_distance(p, obstacles) < r:
-                raise _fail(source, f"agents[{i}].{name}", f"{_fmt(p)} is inside an obstacle")
-        try:
-            prior = default_prior if a.prior is None else parse_prior_spec(a.prior)
-        except PriorSpecError as e:
-            raise _fail(source, f"agents[{i}].prior", str(e)) from None
-        if prior.model is not None and not Path(prior.model).is_file():
-            raise _fail(
-                source,
-                f"agents[{i}].prior",
-                f"model file {prior.model!r} not found (relative paths are taken from the "
-                "working directory)",
-            )
-        budget = pl.kl_budget_bits if a.kl_budget_bits is None else a.kl_budget_bits
-        if budget is not None:
-            try:
-                check_budget(budget, "kl_budget_bits")
-            except ValueError as e:
-                raise _fail(source, f"agents[{i}].kl_budget_bits", str(e)) from None
-        agents.append(
-            AgentConfig(
-                id=a.id,
-                kl_budget_bits=budget,
-                start=np.array(a.start),
-                goal=np.array(a.goal),
-                beta=pl.beta if a.beta is None else a.beta,
-                prior=prior,
-                num_samples=pl.num_samples if a.num_samples is None else a.num_samples,
-                group=a.group,
-            )
-        )
+        agents.append(_agent(source, i, a, raw, default_prior, obstacles))
     starts = np.array([a.start for a in agents])
+    r = raw.world.drone_radius_m
     for i in range(len(agents)):
         for j in range(i):
             if np.linalg.norm(starts[i] - starts[j]) < 2 * r:
                 raise _fail(
                     source, f"agents[{i}].start", f"overlaps agents[{j}].start ({agents[j].id!r})"
                 )
+    return agents
+
+
+def _build(source: str, raw: _File) -> Scenario:
+    _check_finite(source, raw)
+    pl = raw.planner
+    obstacles = _obstacles(source, raw.world)
+    default_prior = _default_prior(source, pl)
+    agents = _agents(source, raw, default_prior, obstacles)
     try:
         limits = Limits(
             dt_s=pl.dt_s, speed_min_mps=pl.speed_min_mps, speed_max_mps=pl.speed_max_mps
@@ -417,7 +452,7 @@ def _build(source: str, raw: _File) -> Scenario:
         source=source,
         description=raw.description,
         obstacles=obstacles,
-        drone_radius_m=r,
+        drone_radius_m=raw.world.drone_radius_m,
         limits=limits,
         weights=weights,
         episode=episode,
