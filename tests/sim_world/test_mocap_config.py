@@ -2,6 +2,8 @@
 bodies of a crazyflies.yaml fleet. The fixtures are written here after Crazyswarm2's forms."""
 
 import math
+import subprocess
+import sys
 
 import pytest
 
@@ -348,3 +350,15 @@ def test_the_mock_backend_streams_the_bodies_at_their_initial_positions(tmp_path
     assert load_mocap_config(write(tmp_path, PARAMETERS, "bare.yaml")).connect_args() == {
         "hostname": "10.0.0.7"
     }
+
+
+def test_the_world_reads_fleet_files_without_the_flight_layer(tmp_path):
+    # rigid_bodies reads a crazyflies.yaml through fleetfile: deploy is never loaded
+    path = write(tmp_path, FLEET_V3, "crazyflies.yaml")
+    code = (
+        "import sys; from sim_world.mocap_config import rigid_bodies; "
+        f"rigid_bodies({str(path)!r}); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'deploy'))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
