@@ -16,14 +16,13 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, SchemaError, decode
 from runtime.children import child_env, free_endpoint
 from runtime.session import open_session, router_config
-from scenario.files import _SCENARIO_DIR
+from scenario.files import shipped_scenario_text
 
 
 class Statuses:
@@ -69,7 +68,7 @@ class Statuses:
 def crossing_file(path: Path, n: int) -> Path:
     """The shipped crossing-N scenario (crossing traffic in a cluttered square, H = 10, so that
     neighbourhoods bound what each agent hears), flown for as long as the benchmark runs."""
-    text = resources.files(_SCENARIO_DIR).joinpath(f"crossing-{n}.toml").read_text()
+    text = shipped_scenario_text(f"crossing-{n}")
     forever = "stop_at_goal = false\nsteps = 100000"
     text, n_sub = re.subn(r"(?m)^steps = .*$", forever, text, count=1)
     if n_sub != 1:

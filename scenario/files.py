@@ -247,6 +247,12 @@ def shipped_scenarios() -> list[str]:
     return sorted(f.name[: -len(".toml")] for f in files if f.name.endswith(".toml"))
 
 
+def shipped_scenario_text(name: str) -> str:
+    """The TOML text of the shipped scenario ``name`` (one of `shipped_scenarios`), for a caller
+    that derives a file of its own from it (a benchmark flying it for longer)."""
+    return resources.files(_SCENARIO_DIR).joinpath(f"{name}.toml").read_text()
+
+
 def _path_of(err: msgspec.ValidationError) -> tuple[str, str]:
     msg = str(err)
     m = re.search(r" - at `\$(.*)`$", msg)
