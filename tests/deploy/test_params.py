@@ -1,6 +1,8 @@
 """A fleet file's firmware parameters, checked against the drone's own parameter table over
 cflib's real udp:// driver to a simulated Crazyflie, before anything flies."""
 
+import time
+
 import pytest
 
 from deploy.fleet import parse_fleet
@@ -39,15 +41,13 @@ def drone(port, params):
 
 def test_parameters_are_written_as_the_firmware_types_them(vehicle):
     sim, port = vehicle
-    import cflib.crtp
+    import cflib.crtp  # the deploy extra
 
     cflib.crtp.init_drivers()
     link = cflib_factory(drone(port, {"stabilizer.estimator": 2.0, "kalman.pNAcc_xy": 0.7}), 5.0)
     try:
         assert link.param_types["stabilizer.estimator"] == "<B"
         link.apply_params()  # 2.0 goes as "2" to a uint8; cflib would refuse "2.0"
-        import time
-
         time.sleep(0.3)
         written = {e["name"]: e["value"] for e in sim.events("cf1", "param")}
         assert written["stabilizer.estimator"] == 2

@@ -7,9 +7,13 @@ import signal
 import subprocess
 import time
 
+import msgspec
 import numpy as np
 import pytest
+import zenoh
 
+from bus_schemas import keys
+from bus_schemas.messages import WorldState, decode, encode
 from deploy.link import DroneLink, cflib_factory
 from tests.support.bus import child_env, free_endpoint
 from tests.support.clis import console
@@ -185,12 +189,6 @@ def test_a_killed_agent_hovers_then_lands_and_a_stopped_world_lands_the_rest(fli
 
 
 def test_a_forged_jump_on_the_bus_never_reaches_the_drone(flight):
-    import msgspec
-    import zenoh
-
-    from bus_schemas import keys
-    from bus_schemas.messages import WorldState, decode, encode
-
     flight.start_deploy()
     flight.wait_airborne()
     forger = flight.bus.client()

@@ -1,11 +1,14 @@
 """The world in mocap mode on a live bus: poses relayed from motioncapture's mock backend."""
 
+import threading
 import time
 
 import numpy as np
 
 from bus_schemas import keys
 from bus_schemas.messages import WorldState, decode
+from scenario.files import load_scenario
+from sim_world.process import WorldConfig, WorldRun
 
 
 def test_the_world_relays_motion_capture_poses(bus):
@@ -38,11 +41,6 @@ def test_the_world_relays_motion_capture_poses(bus):
 
 
 def test_the_relay_drops_a_marker_swap_before_any_agent_plans_on_it():
-    import threading
-
-    from scenario.files import load_scenario
-    from sim_world.process import WorldConfig, WorldRun
-
     class Swapping:
         """cf1 and cf2 fly along; for three frames their markers swap."""
 
