@@ -8,12 +8,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bus_schemas.ids import validate_agent_id
 from deploy.safety import SafetyConfig
 from fleetfile import (
     DroneConfig,
     FleetError,
     FleetFile,
-    is_crazyswarm2,
+    load_fleet_file,
     load_yaml,
     parse_fleet_file,
     read_fleet_data,
@@ -68,7 +69,9 @@ def parse_fleet(data: dict[str, Any], source: str, *, crazyswarm2: bool = False)
     Raises:
         FleetError: naming ``source``, the dotted key and what it held.
     """
-    return _fleet(parse_fleet_file(data, source, crazyswarm2=crazyswarm2))
+    return _fleet(
+        parse_fleet_file(data, source, check_id=validate_agent_id, crazyswarm2=crazyswarm2)
+    )
 
 
 def load_fleet(path: str | Path) -> Fleet:
@@ -78,5 +81,4 @@ def load_fleet(path: str | Path) -> Fleet:
     Raises:
         FleetError: the file cannot be read, parsed or validated; names the file and the key.
     """
-    data = read_fleet_data(path)
-    return _fleet(parse_fleet_file(data, str(path), crazyswarm2=is_crazyswarm2(path)))
+    return _fleet(load_fleet_file(path, check_id=validate_agent_id))

@@ -33,9 +33,10 @@ drone), ``all.firmware_params``, and our own ``safety`` section. The rest (``fil
 an error. See docs/crazyswarm2.md.
 
 Firmware parameters are layered all -> type -> robot (a robot's value wins). Every error names
-the file, the drone and the field. This package imports nothing of the project's but
-`bus_schemas.ids` and `ibr_limits`; PyYAML (the ``deploy`` extra) is imported when a YAML file
-is read.
+the file, the drone and the field. A robot's name must be a valid agent id: the caller passes
+the bus's rule (``check_id=bus_schemas.ids.validate_agent_id``), so that this package imports
+nothing of the project's but `ibr_limits`. PyYAML (the ``deploy`` extra) is imported when a
+YAML file is read.
 """
 
 from fleetfile.checks import ANY, Checker, is_finite, is_number
@@ -44,6 +45,7 @@ from fleetfile.drones import (
     DEFAULT_BATTERY_WARNING_V,
     DYNAMICS_FIELDS,
     URI_SCHEMES,
+    IdCheck,
 )
 from fleetfile.model import DroneConfig, FleetError, FleetFile
 from fleetfile.read import is_crazyswarm2, load_fleet_file, parse_fleet_file, read_fleet_data
@@ -59,6 +61,7 @@ __all__ = [
     "DroneConfig",
     "FleetError",
     "FleetFile",
+    "IdCheck",
     "is_crazyswarm2",
     "is_finite",
     "is_number",

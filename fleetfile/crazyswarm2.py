@@ -20,6 +20,7 @@ from fleetfile.drones import (
     DEFAULT_BATTERY_CRITICAL_V,
     DEFAULT_BATTERY_WARNING_V,
     DroneType,
+    IdCheck,
     build_drones,
     check_battery,
     flatten,
@@ -119,7 +120,7 @@ def _all_params(check: Checker, all_: Any, ignored: list[str]) -> dict[str, Any]
     return flatten(check, "all", all_.get("firmware_params"))
 
 
-def parse_crazyswarm2(data: dict[str, Any], check: Checker) -> FleetFile:
+def parse_crazyswarm2(data: dict[str, Any], check: Checker, check_id: IdCheck) -> FleetFile:
     """Crazyswarm2's form, given as a dict; ``check`` says ``NOTE`` of unknown keys."""
     for key in data:
         if key not in TOP:
@@ -146,7 +147,7 @@ def parse_crazyswarm2(data: dict[str, Any], check: Checker) -> FleetFile:
     all_ignored: list[str] = []
     all_params = _all_params(check, data.get("all"), all_ignored)
 
-    drones, objects = build_drones(check, robots, types, all_params, check_fields)
+    drones, objects = build_drones(check, robots, types, all_params, check_fields, check_id)
     for rid in robot_ignored:
         ignored.extend([f"robots.{rid}"] if rid in objects else robot_ignored[rid])
     return FleetFile(

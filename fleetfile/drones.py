@@ -7,7 +7,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
 from fleetfile.checks import Checker, is_finite, is_number
 from fleetfile.model import DroneConfig
 from ibr_limits import DEFAULT_MAX_ACCEL_MPS2, DEFAULT_MAX_SPEED_MPS
@@ -16,6 +15,10 @@ URI_SCHEMES = ("radio://", "udp://", "usb://", "debug://")
 DEFAULT_BATTERY_WARNING_V = 3.8
 DEFAULT_BATTERY_CRITICAL_V = 3.7
 DYNAMICS_FIELDS = ("max_speed_mps", "max_accel_mps2")
+
+IdCheck = Callable[[str], object]
+"""Raises a `ValueError` saying why a robot's name is no valid id (the bus's rule:
+`bus_schemas.ids.validate_agent_id`, which the caller passes, so that this package needs no bus)."""
 
 
 @dataclass(frozen=True)
@@ -125,10 +128,11 @@ def build_drones(
     types: dict[str, DroneType],
     all_params: dict[str, Any],
     check_fields: Callable[[str, dict[str, Any]], None],
+    check_id: IdCheck,
 ) -> tuple[list[DroneConfig], list[str]]:
     """The drones of ``robots``, and the ids of the robots that are not drones (tracked objects
     of a type with a connection other than a Crazyflie's). ``check_fields(id, robot)`` checks a
-    robot's keys the way its form of the file defines them."""
+    robot's keys the way its form of the file defines them; ``check_id`` each robot's id."""
     if not isinstance(robots, dict) or not robots:
         raise check.fail("robots", "needs at least one drone")
     drones: list[DroneConfig] = []
@@ -137,8 +141,8 @@ def build_drones(
     for rid, r in robots.items():
         where = f"robots.{rid}"
         try:
-            validate_agent_id(rid)
-        except InvalidAgentIdError as e:
+            check_id(rid)
+        except ValueError as e:
             raise check.fail(where, str(e)) from None
         if not isinstance(r, dict):
             raise check.fail(where, f"must be a table, got {r!r}")

@@ -9,6 +9,7 @@ from fleetfile.drones import (
     DEFAULT_BATTERY_CRITICAL_V,
     DEFAULT_BATTERY_WARNING_V,
     DroneType,
+    IdCheck,
     build_drones,
     check_battery,
     dynamics,
@@ -39,7 +40,7 @@ def _types(check: Checker, types: Any) -> dict[str, DroneType]:
     return out
 
 
-def parse_ours(data: dict[str, Any], check: Checker) -> FleetFile:
+def parse_ours(data: dict[str, Any], check: Checker, check_id: IdCheck) -> FleetFile:
     """Our TOML form, given as a dict."""
     for key in data:
         if key not in SECTIONS:
@@ -56,5 +57,7 @@ def parse_ours(data: dict[str, Any], check: Checker) -> FleetFile:
             raise check.fail(f"robots.{rid}.{sorted(unknown)[0]}", "unknown field")
 
     all_params = flatten(check, "all", all_.get("firmware_params"))
-    drones, _ = build_drones(check, data.get("robots") or {}, types, all_params, check_fields)
+    drones, _ = build_drones(
+        check, data.get("robots") or {}, types, all_params, check_fields, check_id
+    )
     return FleetFile(source=check.source, drones=tuple(drones), safety=data.get("safety"))

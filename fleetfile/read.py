@@ -8,6 +8,7 @@ from typing import Any
 
 from fleetfile.checks import Checker
 from fleetfile.crazyswarm2 import NOTE, parse_crazyswarm2
+from fleetfile.drones import IdCheck
 from fleetfile.model import FleetError, FleetFile
 from fleetfile.ours import parse_ours
 from fleetfile.yaml12 import load_yaml
@@ -49,22 +50,28 @@ def read_fleet_data(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def parse_fleet_file(data: dict[str, Any], source: str, *, crazyswarm2: bool = False) -> FleetFile:
+def parse_fleet_file(
+    data: dict[str, Any], source: str, *, check_id: IdCheck, crazyswarm2: bool = False
+) -> FleetFile:
     """Validate a fleet given as a dict: our form (strict), or with ``crazyswarm2`` the form of
-    Crazyswarm2's ``crazyflies.yaml`` (see `fleetfile`). The ``safety`` section is passed on as
-    it stands.
+    Crazyswarm2's ``crazyflies.yaml`` (see `fleetfile`). ``check_id`` raises a `ValueError` for a
+    robot name that is no valid agent id (`bus_schemas.ids.validate_agent_id`). The ``safety``
+    section is passed on as it stands.
 
     Raises:
         FleetError: naming ``source``, the dotted key and what it held.
     """
     check = Checker(source, FleetError, NOTE)
-    return parse_crazyswarm2(data, check) if crazyswarm2 else parse_ours(data, check)
+    parse = parse_crazyswarm2 if crazyswarm2 else parse_ours
+    return parse(data, check, check_id)
 
 
-def load_fleet_file(path: str | Path) -> FleetFile:
-    """Load a fleet file: Crazyswarm2's ``crazyflies.yaml`` (``*.yaml``/``*.yml``), else our TOML.
+def load_fleet_file(path: str | Path, *, check_id: IdCheck) -> FleetFile:
+    """Load a fleet file: Crazyswarm2's ``crazyflies.yaml`` (``*.yaml``/``*.yml``), else our TOML;
+    ``check_id`` as `parse_fleet_file`.
 
     Raises:
         FleetError: the file cannot be read, parsed or validated; names the file and the key.
     """
-    return parse_fleet_file(read_fleet_data(path), str(path), crazyswarm2=is_crazyswarm2(path))
+    data = read_fleet_data(path)
+    return parse_fleet_file(data, str(path), check_id=check_id, crazyswarm2=is_crazyswarm2(path))

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
+from bus_schemas.ids import validate_agent_id
 from fleetfile import (
     ANY,
     Checker,
@@ -367,7 +368,8 @@ def rigid_bodies(fleet_file: str | Path, config: MocapConfig | None = None) -> d
         FleetError: the fleet file is not valid.
         MocapConfigError: its motion-capture settings do not fit ``config``.
     """
-    return _bodies(load_fleet_file(fleet_file), config, enabled_only=True)
+    fleet = load_fleet_file(fleet_file, check_id=validate_agent_id)
+    return _bodies(fleet, config, enabled_only=True)
 
 
 class _Fleet(Protocol):
