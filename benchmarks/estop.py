@@ -5,7 +5,7 @@
     python benchmarks/estop.py --json
 
 Ours: the coordinator's `send_command` (what `coordinator estop cf1` runs once its session is
-open) -> Zenoh router on loopback -> the bridge's command queryable (`deploy.cli._FlightBus`,
+open) -> Zenoh router on loopback -> the bridge's command queryable (`deploy.cli.FlightBus`,
 the code `deploy fly` runs) -> `Bridge.on_estop` -> cflib -> the `udp://` driver -> a simulated
 Crazyflie, which stamps ``motors-off`` when the packet arrives. The reference is the last hop
 alone: cflib's ``supervisor.send_emergency_stop()`` called directly on the same link, timed to
@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.ops import build_command, send_command
 from deploy.bridge import Bridge
-from deploy.cli import _FlightBus
+from deploy.cli import FlightBus
 from deploy.fleet import parse_fleet
 from deploy.link import DroneLink, cflib_factory
 from runtime.children import free_endpoint, free_port
@@ -113,7 +113,7 @@ def _trial(sim, fleet, link, deploy_session, coordinator_session, via_bus: bool)
     sim.reboot("cf1")
     time.sleep(0.15)  # the firmware's boot
     bridge = Bridge(fleet, {"cf1": link}, BOUNDS)
-    flight_bus = _FlightBus(deploy_session, bridge, 20, BadMessages(logging.getLogger("benchmark")))
+    flight_bus = FlightBus(deploy_session, bridge, 20, BadMessages(logging.getLogger("benchmark")))
     stop = threading.Event()
 
     def feed() -> None:  # poses (as motion capture would) and a plan to hold at 1 m

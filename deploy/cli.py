@@ -96,7 +96,7 @@ def check(fleet: Fleet, timeout_s: float) -> int:
     return 1 if failed else 0
 
 
-class _FlightBus:
+class FlightBus:
     """The bridge's side of the bus: poses, plans and liveliness in, commands answered, the
     deploy status out. Every callback is guarded: a bad message is counted, an error logged, and
     Zenoh's threads never see an exception."""
@@ -252,7 +252,7 @@ def fly(
                 return 1
             links, _ = connect_fleet(fleet, factory, allow_partial=allow_partial)
             with Bridge(fleet, links, world.bounds) as bridge:  # lands, then closes, on any exit
-                flight_bus = _FlightBus(session, bridge, world.horizon_steps, bad)
+                flight_bus = FlightBus(session, bridge, world.horizon_steps, bad)
                 try:
                     code = _flight(bridge, stop)
                 finally:
