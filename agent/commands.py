@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
@@ -21,6 +22,17 @@ from agent.planner.budget import check_budget
 from agent.priors.base import Prior
 from agent.priors.spec import PriorSpecError, parse_prior_spec
 from bus_schemas import keys
+from bus_schemas.commands import (
+    ESTOP,
+    LAND,
+    PAUSE,
+    RESUME,
+    SET_BETA,
+    SET_BUDGET,
+    SET_GOAL,
+    SET_PRIOR,
+    STATUS,
+)
 from bus_schemas.messages import Command, CommandAck
 from ibr_limits import LimitError, check_beta, check_point
 from runtime.process import BadMessages, answer_command
@@ -67,6 +79,18 @@ class CommandHandler:
 
     def __init__(self, agent: Controls) -> None:
         self.agent = agent
+        # Every kind of bus_schemas.commands that goes to the agents (a test checks the table).
+        self.handlers: dict[str, Callable[[Command], str]] = {
+            STATUS: self._status,
+            SET_PRIOR: self._set_prior,
+            SET_BETA: self._set_beta,
+            SET_BUDGET: self._set_budget,
+            SET_GOAL: self._set_goal,
+            PAUSE: self._pause,
+            RESUME: self._resume,
+            LAND: self._land,
+            ESTOP: self._estop,
+        }
 
     def on_query(self, query) -> None:
         a = self.agent
@@ -84,7 +108,7 @@ class CommandHandler:
                 message=f"command for {cmd.target!r}, this is {a.id!r}",
             )
         try:
-            message = getattr(self, "_" + cmd.kind.replace("-", "_"))(cmd)
+            message = self.handlers[cmd.kind](cmd)
         except CommandRefused as e:
             log.warning("refused %s: %s", cmd.kind, e)
             ok, message = False, str(e)[:1000]

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 import msgspec
 import numpy as np
 
+from bus_schemas.commands import KINDS
 from bus_schemas.ids import AGENT_ID_PATTERN, InvalidAgentIdError, validate_agent_id
 from ibr_limits import (
     MAX_AGENTS,
@@ -291,17 +292,7 @@ class DeployStatus(_Msg, kw_only=True):
     world_restarts: int = 0
 
 
-CommandKind = Literal[
-    "status",
-    "set-prior",
-    "set-beta",
-    "set-budget",
-    "set-goal",
-    "pause",
-    "resume",
-    "land",
-    "estop",
-]
+CommandKind = Literal[KINDS]  # type: ignore[valid-type]  # the rows of bus_schemas.commands
 
 
 class Command(_Msg, kw_only=True):

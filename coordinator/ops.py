@@ -10,7 +10,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
+from agent.priors.spec import PriorSpecError, parse_prior_spec
 from bus_schemas import keys
+from bus_schemas.commands import BY_KIND, SET_PRIOR
 from bus_schemas.messages import (
     AgentStatus,
     Command,
@@ -51,137 +55,159 @@ def _world_map(session, timeout_s: float) -> WorldMap | None:
         return None
 
 
+class _Heard:
+    """The latest agent statuses, world state and bridge status heard, from Zenoh's callback
+    threads."""
+
+    def __init__(self) -> None:
+        self.statuses: dict[str, AgentStatus] = {}
+        self.state: WorldState | None = None
+        self.deploy: DeployStatus | None = None
+        self.lock = threading.Lock()
+
+    def on_status(self, sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
+        except SchemaError:
+            return
+        with self.lock:
+            self.statuses[st.agent_id] = st
+
+    def on_state(self, sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
+        except SchemaError:
+            return
+        with self.lock:
+            self.state = st
+
+    def on_deploy(self, sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), DeployStatus, key=keys.DEPLOY_STATUS)
+        except SchemaError:
+            return
+        with self.lock:
+            self.deploy = st
+
+    def complete(self, alive: set[str], world: bool, bridge: bool) -> bool:
+        """Whether every alive agent, the world (if any) and the bridge (if any) were heard."""
+        with self.lock:
+            return (
+                alive <= set(self.statuses)
+                and (self.state is not None or not world)
+                and (self.deploy is not None or not bridge)
+            )
+
+
+def _agent_row(
+    a: str, st: AgentStatus | None, alive: bool, state: WorldState | None, dt_s: float
+) -> dict[str, Any]:
+    """One agent's row of the snapshot, from its last status (None: none heard)."""
+    row: dict[str, Any] = {
+        "id": a,
+        "alive": alive,
+        "state": "lost" if not alive else (st.state if st else "unknown"),
+    }
+    if st is None:
+        return row
+    goal, pos = st.goal, st.position
+    row.update(
+        {
+            "beta": st.beta,
+            "prior": st.prior_id,
+            "prior_kind": st.prior_kind,
+            "prior_spread_mps": st.prior_spread_mps,
+            "model_sha256": st.model_sha256,
+            "goal": list(goal),
+            "position": None if pos is None else list(pos),
+            "distance_to_goal_m": None if pos is None else math.dist(goal, pos),
+            "plan_age_s": None
+            if state is None or st.tick < 0
+            else max(0, state.tick - st.tick) * dt_s,
+            "plan_rate_hz": st.plan_rate_hz,
+            "plan_rate_cap_hz": st.plan_rate_cap_hz,
+            "peer_latency_p50_ms": st.peer_latency_p50_ms,
+            "peer_latency_p99_ms": st.peer_latency_p99_ms,
+            "peer_plans_per_s": st.peer_plans_per_s,
+            "ess": st.ess,
+            "kl_budget_bits": st.kl_budget_bits,
+            "kl_bits": st.kl_bits,
+            "bad_messages": sum(st.bad_messages.values()),
+            "bad_by_reason": st.bad_messages,
+            "peers_alive": st.peers_alive,
+        }
+    )
+    return row
+
+
+def _flight_row(f) -> dict[str, Any]:
+    """What the bridge says of the Crazyflie flying for an agent."""
+    return {
+        "phase": f.phase,
+        "action": f.action,
+        "reason": f.reason,
+        "battery_v": f.battery_v,
+        "link_rssi": f.link_rssi,
+        "supervisor": f.supervisor,
+        "rejected_poses": f.rejected_poses,
+    }
+
+
+def _world_row(world: WorldMap | None, state: WorldState | None) -> dict[str, Any] | None:
+    if world is None:
+        return None
+    return {
+        "scenario": world.scenario,
+        "clock": world.clock,
+        "tick": None if state is None else state.tick,
+        "mode": None if state is None else state.mode,
+        "done": None if state is None else state.done,
+        "reason": None if state is None else state.reason,
+    }
+
+
 def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
     """One snapshot of the team: the world's tick, clock and mode, and a row per agent.
 
     Agents are those of the world map, those holding a liveliness token, and those whose status
     arrived; an agent of the map without a token is ``lost``.
     """
-    statuses: dict[str, AgentStatus] = {}
-    latest: dict[str, WorldState] = {}
-    lock = threading.Lock()
-
-    def on_status(sample) -> None:
-        try:
-            st = decode(sample.payload.to_bytes(), AgentStatus, key=str(sample.key_expr))
-        except SchemaError:
-            return
-        with lock:
-            statuses[st.agent_id] = st
-
-    def on_state(sample) -> None:
-        try:
-            st = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
-        except SchemaError:
-            return
-        with lock:
-            latest["state"] = st
-
-    def on_deploy(sample) -> None:
-        try:
-            st = decode(sample.payload.to_bytes(), DeployStatus, key=keys.DEPLOY_STATUS)
-        except SchemaError:
-            return
-        with lock:
-            latest["deploy"] = st
-
+    heard = _Heard()
     # Undeclared below: `watch` calls this every period on one session.
     subs = [
-        session.declare_subscriber(keys.ALL_STATUS, on_status),
-        session.declare_subscriber(keys.DEPLOY_STATUS, on_deploy),
-        session.declare_subscriber(keys.WORLD_STATE, on_state),
+        session.declare_subscriber(keys.ALL_STATUS, heard.on_status),
+        session.declare_subscriber(keys.DEPLOY_STATUS, heard.on_deploy),
+        session.declare_subscriber(keys.WORLD_STATE, heard.on_state),
     ]
     world = _world_map(session, 0.5)
     alive = _alive_ids(session, 0.5)
     bridge = any(r.ok is not None for r in session.liveliness().get(keys.DEPLOY_ALIVE, timeout=0.3))
     t_end = time.monotonic() + wait_s
-    while time.monotonic() < t_end:
-        with lock:
-            if (
-                alive <= set(statuses)
-                and ("state" in latest or world is None)
-                and ("deploy" in latest or not bridge)
-            ):
-                break
+    while time.monotonic() < t_end and not heard.complete(alive, world is not None, bridge):
         time.sleep(0.02)
     for s in subs:
         s.undeclare()
-    with lock:
-        statuses, state = dict(statuses), latest.get("state")
-        deploy = latest.get("deploy")
+    with heard.lock:
+        statuses, state, deploy = dict(heard.statuses), heard.state, heard.deploy
     flight = {d.id: d for d in deploy.drones} if deploy is not None else {}
     ids = [a.id for a in world.agents] if world else []
     ids += sorted((alive | set(statuses)) - set(ids))
     dt = world.dt_s if world else 0.0
     rows = []
     for a in ids:
-        st = statuses.get(a)
-        row: dict[str, Any] = {
-            "id": a,
-            "alive": a in alive,
-            "state": "lost" if a not in alive else (st.state if st else "unknown"),
-        }
-        if st is not None:
-            goal, pos = st.goal, st.position
-            row.update(
-                {
-                    "beta": st.beta,
-                    "prior": st.prior_id,
-                    "prior_kind": st.prior_kind,
-                    "prior_spread_mps": st.prior_spread_mps,
-                    "model_sha256": st.model_sha256,
-                    "goal": list(goal),
-                    "position": None if pos is None else list(pos),
-                    "distance_to_goal_m": None if pos is None else math.dist(goal, pos),
-                    "plan_age_s": None
-                    if state is None or st.tick < 0
-                    else max(0, state.tick - st.tick) * dt,
-                    "plan_rate_hz": st.plan_rate_hz,
-                    "plan_rate_cap_hz": st.plan_rate_cap_hz,
-                    "peer_latency_p50_ms": st.peer_latency_p50_ms,
-                    "peer_latency_p99_ms": st.peer_latency_p99_ms,
-                    "peer_plans_per_s": st.peer_plans_per_s,
-                    "ess": st.ess,
-                    "kl_budget_bits": st.kl_budget_bits,
-                    "kl_bits": st.kl_bits,
-                    "bad_messages": sum(st.bad_messages.values()),
-                    "bad_by_reason": st.bad_messages,
-                    "peers_alive": st.peers_alive,
-                }
-            )
-        f = flight.get(a)
-        if f is not None:  # a Crazyflie flies for this agent
-            row["flight"] = {
-                "phase": f.phase,
-                "action": f.action,
-                "reason": f.reason,
-                "battery_v": f.battery_v,
-                "link_rssi": f.link_rssi,
-                "supervisor": f.supervisor,
-                "rejected_poses": f.rejected_poses,
-            }
+        row = _agent_row(a, statuses.get(a), a in alive, state, dt)
+        if a in flight:  # a Crazyflie flies for this agent
+            row["flight"] = _flight_row(flight[a])
         rows.append(row)
-    bridge = (
-        None
+    return {
+        "deploy": None
         if deploy is None
         else {
             "stale_states": deploy.stale_states,
             "out_of_order_states": deploy.out_of_order_states,
             "world_restarts": deploy.world_restarts,
-        }
-    )
-    return {
-        "deploy": bridge,
-        "world": None
-        if world is None
-        else {
-            "scenario": world.scenario,
-            "clock": world.clock,
-            "tick": None if state is None else state.tick,
-            "mode": None if state is None else state.mode,
-            "done": None if state is None else state.done,
-            "reason": None if state is None else state.reason,
         },
+        "world": _world_row(world, state),
         "agents": rows,
     }
 
@@ -271,8 +297,6 @@ def set_prior_command(target: str, spec_text: str) -> Command:
     Raises:
         OpError: the spec does not parse or the model file cannot be read.
     """
-    from agent.priors.spec import PriorSpecError, parse_prior_spec
-
     try:
         spec = parse_prior_spec(spec_text)
         if spec.model is not None:
@@ -287,7 +311,7 @@ def set_prior_command(target: str, spec_text: str) -> Command:
         except OSError as e:
             raise OpInputError(f"{model}: cannot read model file ({e.strerror})") from None
     return build_command(
-        "set-prior",
+        SET_PRIOR,
         target,
         prior=str(spec),
         model=data,
@@ -295,19 +319,31 @@ def set_prior_command(target: str, spec_text: str) -> Command:
     )
 
 
+_TARGET_KEYS = {"deploy": keys.DEPLOY_CMD, "world": keys.WORLD_CMD}
+
+
 def command_keys(cmd: Command) -> list[str]:
-    """Where a command goes, in the order it is sent.
+    """Where a command goes, in the order its row of `bus_schemas.commands` lists its targets.
 
     ``estop`` and ``land`` go to the Crazyflie bridge first (it cuts or lands the motors of
     the target, one drone or all), then to the agents; an ``estop`` of everyone also ends the
-    world's episode. The other commands go to the agents only.
+    world's episode (the world takes commands for everyone only). The other commands go to the
+    agents only.
     """
     agents = keys.ALL_AGENT_CMDS if cmd.target == "*" else keys.agent_cmd(cmd.target)
-    if cmd.kind == "estop":
-        return [keys.DEPLOY_CMD, agents] + ([keys.WORLD_CMD] if cmd.target == "*" else [])
-    if cmd.kind == "land":
-        return [keys.DEPLOY_CMD, agents]
-    return [agents]
+    out = []
+    for target in BY_KIND[cmd.kind].targets:
+        if target == "agents":
+            out.append(agents)
+        elif target == "deploy" or cmd.target == "*":
+            out.append(_TARGET_KEYS[target])
+    return out
+
+
+_PRIORITIES = {
+    "real-time": zenoh.Priority.REAL_TIME,
+    "interactive-high": zenoh.Priority.INTERACTIVE_HIGH,
+}
 
 
 def send_command(session, cmd: Command, *, timeout_s: float = 3.0) -> list[CommandAck]:
@@ -316,17 +352,15 @@ def send_command(session, cmd: Command, *, timeout_s: float = 3.0) -> list[Comma
     Every destination of `command_keys` is queried at once, before any reply is awaited, so the
     bridge's e-stop does not wait for the agents' answers. An e-stop goes at Zenoh's highest
     priority. Raises `OpError` when nobody answers within ``timeout_s``, and, for commands other
-    than ``estop`` and ``land`` (which must reach a drone whose agent died), when the agent is
-    unknown or lost.
+    than the safety ones (``estop`` and ``land``, which must reach a drone whose agent died),
+    when the agent is unknown or lost.
     """
-    import zenoh
-
-    safety = cmd.kind in ("estop", "land")
-    if not safety and cmd.target != "*" and cmd.target not in _alive_ids(session, 0.5):
+    spec = BY_KIND[cmd.kind]
+    if not spec.safety and cmd.target != "*" and cmd.target not in _alive_ids(session, 0.5):
         raise OpError(
             f"agent {cmd.target!r} is unknown or lost: it holds no liveliness token on the bus"
         )
-    priority = zenoh.Priority.REAL_TIME if cmd.kind == "estop" else zenoh.Priority.INTERACTIVE_HIGH
+    priority = _PRIORITIES[spec.priority]
     payload = encode(cmd)
     pending = [
         (

@@ -40,6 +40,8 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from bus_schemas.commands import ESTOP
+
 STALE_PLAN_S = 1.0
 HISTORY = 30  # snapshots kept for the sparklines and "lost for"
 _SPARK = "▁▂▃▄▅▆▇█"
@@ -258,7 +260,7 @@ def _row(
             why = fl.get("reason") or ""
             cell.append(
                 f" {action}" + (f": {why}" if why else ""),
-                "bold red" if action == "estop" else "yellow",
+                "bold red" if action == ESTOP else "yellow",
             )
         if fl.get("battery_v") is not None:
             cell.append(f" {fl['battery_v']:.2f}V")

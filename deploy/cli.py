@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from bus_schemas import keys
+from bus_schemas.commands import ESTOP, LAND
 from bus_schemas.messages import (
     Command,
     CommandAck,
@@ -170,10 +171,10 @@ class _FlightBus:
         answer_command(query, keys.DEPLOY_CMD, "deploy", self.bad, self.command)
 
     def command(self, cmd: Command) -> CommandAck:
-        if cmd.kind == "estop":
+        if cmd.kind == ESTOP:
             hit = self.bridge.on_estop(cmd.target)
             what = "motors off"
-        elif cmd.kind == "land":
+        elif cmd.kind == LAND:
             hit = self.bridge.on_land(cmd.target)
             what = "landing"
         else:

@@ -34,6 +34,7 @@ import numpy as np
 from agent.planner.dynamics import clip_speed
 from agent.planner.episode import plan_at_age
 from bus_schemas import keys
+from bus_schemas.commands import ESTOP
 from bus_schemas.messages import (
     Command,
     CommandAck,
@@ -214,7 +215,7 @@ class WorldRun:
             query.reply(keys.WORLD_MAP, self.map_bytes, encoding="application/msgpack")
 
     def _command(self, cmd: Command) -> CommandAck:
-        if cmd.kind != "estop":
+        if cmd.kind != ESTOP:
             return CommandAck(
                 cmd_id=cmd.cmd_id,
                 agent_id="world",
