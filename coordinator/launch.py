@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -22,10 +21,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from agent.planner.episode import EpisodeResult
 from bus_schemas import keys
 from bus_schemas.messages import SchemaError, WorldState, decode
-from coordinator.summary import summarize
+from coordinator.record import Recorder
+from coordinator.sitl import takeoff_ticks, write_fleet
+from coordinator.summary import airborne_mask, record_to_result, summarize
+from coordinator.view import ViewError, ViewThread
+from runtime.children import child_env
 from runtime.session import (
     DEFAULT_ENDPOINT,
     BusConfig,
@@ -36,6 +38,7 @@ from runtime.session import (
 )
 from runtime.supervision import die_with_parent, launched_env
 from scenario.files import Scenario
+from scenario.resolved import write_scenario
 
 
 class LaunchError(RuntimeError):
@@ -44,22 +47,16 @@ class LaunchError(RuntimeError):
 
 @dataclasses.dataclass(frozen=True)
 class DistributedRun:
-    """What to launch: the scenario argument as given (the world loads it), the scenario with
-    overrides applied (for the summary), and the overrides the world serves in its map."""
+    """What to launch: the scenario as resolved by the launcher (overrides applied; the world
+    reads it whole from a file of the run's folder, the agents build themselves from the
+    world's map), and how to run it."""
 
-    scenario_arg: str
     scenario: Scenario
     lockstep: bool = False
     endpoint: str = DEFAULT_ENDPOINT
-    seed: int | None = None
-    samples: int | None = None
-    prior: str | None = None
-    beta: float | None = None
-    steps: int | None = None
     progress: bool = False
     record: Path | None = None
     sitl: bool = False
-    kl_budget_bits: float | None = None
     keys_dir: Path | None = None  # a secured run: mutual TLS and the router's ACL
     view: bool = False  # show the run live in the rerun viewer
     view_save: Path | None = None  # and/or save that view to an .rrd file
@@ -71,13 +68,6 @@ class DistributedRun:
     @property
     def mode(self) -> str:
         return "distributed-sitl" if self.sitl else f"distributed-{self.clock}"
-
-
-def _child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("OPENBLAS_NUM_THREADS", "1")  # one process per drone: no BLAS thread pools
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 def _terminate(procs: list[subprocess.Popen], grace_s: float = 2.0) -> None:
@@ -93,52 +83,26 @@ def _terminate(procs: list[subprocess.Popen], grace_s: float = 2.0) -> None:
             p.wait()
 
 
-def record_to_result(record: dict[str, Any], n_agents: int, horizon: int) -> EpisodeResult:
-    """An `EpisodeResult` from a world's run record (plans are not recorded)."""
-    steps = int(record["steps"])
-    bk = np.array(record.get("beta_kl") or [[[None, None]] * n_agents] * steps, dtype=float)
-    bk = bk.reshape(steps, n_agents, 2)
-    return EpisodeResult(
-        beta=bk[..., 0],
-        kl_bits=bk[..., 1],
-        positions=np.array(record["positions"], dtype=np.float64).reshape(steps + 1, n_agents, 3),
-        actions=np.array(record["actions"], dtype=np.float64).reshape(steps, n_agents, 3),
-        ess=np.array(record["ess"], dtype=np.float64).reshape(steps, n_agents),
-        plans=np.zeros((steps, n_agents, 0, 3)),
-        reached_step=np.array(record["reached_step"]),
-        steps=steps,
-    )
-
-
 def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
     """The command line of every process of the run, in the order they start: (with ``sitl``
     the simulated Crazyflies,) the world, one agent per drone (, and ``deploy fly``).
 
-    The overrides go to the world, which serves them in its map; each agent builds itself from
-    that map.
+    The resolved scenario is written to ``tmpdir/scenario.toml`` for the world, which serves
+    it in its map; each agent builds itself from that map and is given the scenario's name
+    only. With ``sitl`` the world's T grows by the take-off's ticks.
     """
     client = BusConfig(mode="client", connect=(run.endpoint,), keys_dir=run.keys_dir)
 
     def bus(identity: str) -> list[str]:
         return bus_to_args(client, identity)
 
+    s = run.scenario
     py = [sys.executable, "-m"]
     cmds: dict[str, list[str]] = {}
-    world = [
-        *py,
-        "sim_world.process",
-        "--scenario",
-        run.scenario_arg,
-        "--clock",
-        run.clock,
-        "--record",
-        str(tmpdir / "run.json"),
-    ]
-    steps = run.steps
+    flown = s
+    world_mode: list[str] = []
     if run.sitl:
-        from coordinator.sitl import takeoff_ticks, write_fleet
-
-        fleet, ports, mocap_port = write_fleet(run.scenario, tmpdir)
+        fleet, ports, mocap_port = write_fleet(s, tmpdir)
         cmds["crazyflies"] = [
             *py,
             "sim_crazyflie",
@@ -146,38 +110,29 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
             str(mocap_port),
             "--events",
             str(tmpdir / "crazyflies.jsonl"),
-            *(
-                f"--vehicle={a.id}={ports[a.id]}@{a.start[0]},{a.start[1]},0"
-                for a in run.scenario.agents
-            ),
+            *(f"--vehicle={a.id}={ports[a.id]}@{a.start[0]},{a.start[1]},0" for a in s.agents),
         ]
-        world += ["--world-mode", "mocap", "--mocap-type", "sitl"]
-        world += ["--mocap-host", f"127.0.0.1:{mocap_port}"]
-        steps = (steps or run.scenario.episode.steps) + takeoff_ticks(run.scenario)
-    for flag, value in (
-        ("--steps", steps),
-        ("--seed", run.seed),
-        ("--samples", run.samples),
-        ("--prior", run.prior),
-        ("--beta", run.beta),
-        ("--kl-budget-bits", run.kl_budget_bits),
-    ):
-        if value is not None:
-            world += [flag, str(value)]
-    # A big team takes a while to start on a small machine (every process imports numba).
-    world += ["--start-timeout-s", str(max(60, 5 * len(run.scenario.ids)))]
-    cmds["world"] = world + bus("world")
-    for a in run.scenario.ids:
-        cmds[a] = [
-            *py,
-            "agent.node",
-            "--id",
-            a,
-            "--scenario",
-            run.scenario.name,
-            "--exit-when-done",
-            *bus(a),
-        ]
+        world_mode = ["--world-mode", "mocap", "--mocap-type", "sitl"]
+        world_mode += ["--mocap-host", f"127.0.0.1:{mocap_port}"]
+        flown = s.with_overrides(steps=s.episode.steps + takeoff_ticks(s))
+    scenario_file = write_scenario(flown, tmpdir / "scenario.toml")
+    cmds["world"] = [
+        *py,
+        "sim_world.process",
+        "--scenario",
+        str(scenario_file),
+        "--clock",
+        run.clock,
+        "--record",
+        str(tmpdir / "run.json"),
+        *world_mode,
+        # A big team takes a while to start on a small machine (every process imports numba).
+        "--start-timeout-s",
+        str(max(60, 5 * len(s.ids))),
+        *bus("world"),
+    ]
+    for a in s.ids:
+        cmds[a] = [*py, "agent.node", "--id", a, "--scenario", s.name, "--exit-when-done", *bus(a)]
     if run.sitl:
         flight = str(tmpdir / "flight.json")
         cmds["deploy"] = [
@@ -205,7 +160,7 @@ class _Team:
                     stdout=self.logs[name] if name in READY else subprocess.DEVNULL,
                     stderr=self.logs[name],
                     stdin=subprocess.DEVNULL,
-                    env=launched_env(_child_env()),
+                    env=launched_env(child_env()),
                     preexec_fn=die_with_parent,  # the team goes with its launcher
                 )
                 if name in READY:
@@ -327,8 +282,6 @@ def run_distributed(
     s = run.scenario
     with tempfile.TemporaryDirectory(prefix="ibr-run-") as tmp:
         tmpdir = Path(tmp)
-        record_path = tmpdir / "run.json"
-        flight_path = tmpdir / "flight.json"
         try:
             router = open_session(
                 router_config(run.endpoint, keys_dir=run.keys_dir, agent_ids=tuple(s.ids))
@@ -338,18 +291,7 @@ def run_distributed(
                 f"{e}\n(is another run using {run.endpoint}? pass --listen tcp/127.0.0.1:PORT)"
             ) from None
         with router:
-            recorder = viewer = None
-            if run.record is not None:
-                from coordinator.record import Recorder
-
-                recorder = Recorder(router, run.record)
-            if run.view or run.view_save is not None:
-                from coordinator.view import ViewError, ViewThread
-
-                try:
-                    viewer = ViewThread(router, save=run.view_save, spawn=run.view)
-                except ViewError as e:
-                    raise LaunchError(f"--view: {e}") from None
+            recorder, viewer = _observers(router, run)
             t0 = time.monotonic()
             team = _Team(child_commands(run, tmpdir), tmpdir)
             try:
@@ -366,32 +308,85 @@ def run_distributed(
                 if viewer is not None:
                     viewer.close()
             wall = time.monotonic() - t0
-            part_lost = ""
-            if world.returncode != 0 or not record_path.exists():
-                if not watch.first:  # it never ran: an error of its start, with its reason
-                    tail = team.log_tail("world", 2000)
-                    raise LaunchError(f"sim-world exited with code {world.returncode}:\n{tail}")
-                part_lost = "world"
-                reason = f"world lost at tick {watch.tick} (exit code {world.returncode})"
-                record = watch.record(s.ids, s.limits.dt_s, reason)
-            else:
-                record = json.loads(record_path.read_text())
-            agent_errors = {
-                a: team.log_tail(a, 1000)
-                for a in s.ids
-                if team.procs[a].returncode not in (0, -15, 130)
-            }
-            flight = None
-            if run.sitl:
-                if not flight_path.exists():
-                    code = team.procs["deploy"].returncode
-                    tail = team.log_tail("deploy", 2000)
-                    raise LaunchError(f"deploy fly exited with code {code}:\n{tail}")
-                flight = json.loads(flight_path.read_text())["drones"]
+            record, part_lost = _run_record(run, team, watch, tmpdir / "run.json")
+            flight = _flight(team, tmpdir / "flight.json") if run.sitl else None
+    errors = {
+        a: team.log_tail(a, 1000) for a in s.ids if team.procs[a].returncode not in (0, -15, 130)
+    }
+    summary = _summary(run, record, flight, wall, part_lost=part_lost, agent_errors=errors)
+    if recorder is not None:
+        summary["recording"] = {
+            "file": str(run.record),
+            "messages": recorder.written,
+            "dropped": recorder.dropped,
+        }
+    return record, summary
+
+
+def _observers(router, run: DistributedRun) -> tuple[Recorder | None, ViewThread | None]:
+    """The recorder (``--record``) and the viewer (``--view``, ``--view-save``) of the run."""
+    recorder = viewer = None
+    if run.record is not None:
+        recorder = Recorder(router, run.record)
+    if run.view or run.view_save is not None:
+        try:
+            viewer = ViewThread(router, save=run.view_save, spawn=run.view)
+        except ViewError as e:
+            raise LaunchError(f"--view: {e}") from None
+    return recorder, viewer
+
+
+def _run_record(
+    run: DistributedRun, team: _Team, watch: _Watch, path: Path
+) -> tuple[dict[str, Any], str]:
+    """The world's run record and the part lost (``""`` or ``"world"``): a world that died
+    mid-run is summarised from the states the launcher saw."""
+    world = team.procs["world"]
+    if world.returncode == 0 and path.exists():
+        return json.loads(path.read_text()), ""
+    if not watch.first:  # it never ran: an error of its start, with its reason
+        tail = team.log_tail("world", 2000)
+        raise LaunchError(f"sim-world exited with code {world.returncode}:\n{tail}")
+    s = run.scenario
+    reason = f"world lost at tick {watch.tick} (exit code {world.returncode})"
+    return watch.record(s.ids, s.limits.dt_s, reason), "world"
+
+
+def _flight(team: _Team, path: Path) -> dict[str, dict]:
+    """The bridge's flight summary per drone (``deploy fly --summary``)."""
+    if not path.exists():
+        code = team.procs["deploy"].returncode
+        raise LaunchError(f"deploy fly exited with code {code}:\n{team.log_tail('deploy', 2000)}")
+    return json.loads(path.read_text())["drones"]
+
+
+FLIGHT_FIELDS = (
+    "took_off",
+    "landed",
+    "final_phase",
+    "setpoint_rate_hz",
+    "max_tracking_error_m",
+    "airborne_ticks",
+    "reason",
+    "error",
+)
+
+
+def _summary(
+    run: DistributedRun,
+    record: dict[str, Any],
+    flight: dict[str, dict] | None,
+    wall_s: float,
+    *,
+    part_lost: str,
+    agent_errors: dict[str, str],
+) -> dict[str, Any]:
+    """The summary of a distributed run from the world's record (and the bridge's flight)."""
+    s = run.scenario
     result = record_to_result(record, len(s.ids), s.episode.horizon_steps)
     airborne = None if flight is None else airborne_mask(flight, s.ids, result.steps)
     summary = summarize(
-        s, result, mode=run.mode, wall_time_s=wall, airborne=airborne, goals=record.get("goals")
+        s, result, mode=run.mode, wall_time_s=wall_s, airborne=airborne, goals=record.get("goals")
     )
     in_force, changes = record.get("in_force", {}), record.get("changes", {})
     for a in summary["agents"]:  # what was flown: the settings in force at the end
@@ -404,6 +399,10 @@ def run_distributed(
             if now["goal"] is not None:
                 a["goal"] = now["goal"]
         a["changes"] = changes.get(a["id"], [])
+        a["lost_at_step"] = record["lost_at_step"].get(a["id"])
+        if flight is not None:
+            f = flight.get(a["id"], {})
+            a["flight"] = {k: f.get(k) for k in FLIGHT_FIELDS}
     summary["end_reason"] = record["reason"]
     summary["part_lost"] = part_lost
     summary["secured"] = run.keys_dir is not None
@@ -411,39 +410,4 @@ def run_distributed(
     summary["presence"] = record.get("presence", [])
     summary["world_bad_messages"] = record["bad_messages"]
     summary["agent_errors"] = agent_errors
-    if recorder is not None:
-        summary["recording"] = {
-            "file": str(run.record),
-            "messages": recorder.written,
-            "dropped": recorder.dropped,
-        }
-    for a in summary["agents"]:
-        a["lost_at_step"] = record["lost_at_step"].get(a["id"])
-        if flight is not None:
-            f = flight.get(a["id"], {})
-            a["flight"] = {
-                k: f.get(k)
-                for k in (
-                    "took_off",
-                    "landed",
-                    "final_phase",
-                    "setpoint_rate_hz",
-                    "max_tracking_error_m",
-                    "airborne_ticks",
-                    "reason",
-                    "error",
-                )
-            }
-    return record, summary
-
-
-def airborne_mask(flight: dict[str, dict], ids: list[str], steps: int) -> np.ndarray:
-    """(steps + 1, N) bool: the rows of the world's trajectory where each drone flew, from the
-    bridge's ``airborne_ticks`` (a drone that never took off flew nowhere)."""
-    mask = np.zeros((steps + 1, len(ids)), dtype=bool)
-    for i, a in enumerate(ids):
-        ticks = (flight.get(a) or {}).get("airborne_ticks")
-        if ticks:
-            first, last = ticks[0], steps if ticks[1] is None else ticks[1]
-            mask[max(first, 0) : last + 1, i] = True
-    return mask
+    return summary

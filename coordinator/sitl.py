@@ -20,23 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.children import free_ports
 from scenario.files import Scenario
 
 TAKEOFF_SPEED_MPS = 0.5  # climb rate of the generated fleet's take-off
-
-
-def free_udp_ports(n: int) -> list[int]:
-    """``n`` loopback UDP ports free right now (bound together, then released)."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 def takeoff(scenario: Scenario) -> tuple[float, float]:
@@ -87,7 +74,7 @@ def write_fleet(scenario: Scenario, folder: Path) -> tuple[Path, dict[str, int],
     Returns:
         ``(fleet file, vehicle port by drone, mocap port)``.
     """
-    *vehicle_ports, mocap_port = free_udp_ports(len(scenario.agents) + 1)
+    *vehicle_ports, mocap_port = free_ports(len(scenario.agents) + 1, socket.SOCK_DGRAM)
     ports = dict(zip(scenario.ids, vehicle_ports, strict=True))
     path = folder / "fleet.toml"
     path.write_text(fleet_toml(scenario, ports))

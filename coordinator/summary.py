@@ -136,3 +136,32 @@ def format_summary(summary: dict[str, Any]) -> str:
         for c in a.get("changes") or []:
             lines.append(f"{a['id']}: at tick {c['tick']}, {c['what']} {c['from']} -> {c['to']}")
     return "\n".join(lines)
+
+
+def record_to_result(record: dict[str, Any], n_agents: int, horizon: int) -> EpisodeResult:
+    """An `EpisodeResult` from a world's run record (plans are not recorded)."""
+    steps = int(record["steps"])
+    bk = np.array(record.get("beta_kl") or [[[None, None]] * n_agents] * steps, dtype=float)
+    bk = bk.reshape(steps, n_agents, 2)
+    return EpisodeResult(
+        beta=bk[..., 0],
+        kl_bits=bk[..., 1],
+        positions=np.array(record["positions"], dtype=np.float64).reshape(steps + 1, n_agents, 3),
+        actions=np.array(record["actions"], dtype=np.float64).reshape(steps, n_agents, 3),
+        ess=np.array(record["ess"], dtype=np.float64).reshape(steps, n_agents),
+        plans=np.zeros((steps, n_agents, 0, 3)),
+        reached_step=np.array(record["reached_step"]),
+        steps=steps,
+    )
+
+
+def airborne_mask(flight: dict[str, dict], ids: list[str], steps: int) -> np.ndarray:
+    """(steps + 1, N) bool: the rows of the world's trajectory where each drone flew, from the
+    bridge's ``airborne_ticks`` (a drone that never took off flew nowhere)."""
+    mask = np.zeros((steps + 1, len(ids)), dtype=bool)
+    for i, a in enumerate(ids):
+        ticks = (flight.get(a) or {}).get("airborne_ticks")
+        if ticks:
+            first, last = ticks[0], steps if ticks[1] is None else ticks[1]
+            mask[max(first, 0) : last + 1, i] = True
+    return mask

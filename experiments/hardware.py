@@ -37,10 +37,11 @@ def fly_distributed(name: str, s: Scenario, seed: int, samples: int | None = Non
     Raises:
         RuntimeError: the run lost a part (an agent or the world); the message says which.
     """
-    from coordinator.launch import DistributedRun, record_to_result, run_distributed
+    from coordinator.launch import DistributedRun, run_distributed
+    from coordinator.summary import record_to_result
 
     run = DistributedRun(
-        scenario_arg=name, scenario=s, endpoint=_free_endpoint(), seed=seed, samples=samples
+        scenario=s.with_overrides(seed=seed, num_samples=samples), endpoint=_free_endpoint()
     )
     record, summary = run_distributed(run, threading.Event())
     if summary["part_lost"] or summary["lost_agents"]:

@@ -44,6 +44,7 @@ from ibr_limits import (
     check_seed,
     check_steps,
 )
+from scenario.overrides import Overrides
 
 
 class ScenarioError(ValueError):
@@ -191,6 +192,8 @@ class Scenario:
 
     def with_overrides(
         self,
+        overrides: Overrides | None = None,
+        /,
         *,
         seed: int | None = None,
         num_samples: int | None = None,
@@ -201,37 +204,48 @@ class Scenario:
         kl_budget_bits: float | None = None,
         stop_at_goal: bool | None = None,
     ) -> Scenario:
-        """A copy with command-line overrides applied to every agent; bad values raise
+        """A copy with command-line overrides applied to every agent: an `Overrides` value, or
+        its fields as keywords (``num_samples`` for its ``samples``); bad values raise
         `ScenarioError` naming the option."""
+        o = overrides or Overrides(
+            seed=seed,
+            samples=num_samples,
+            prior=prior,
+            order=order,
+            beta=beta,
+            steps=steps,
+            kl_budget_bits=kl_budget_bits,
+            stop_at_goal=stop_at_goal,
+        )
         episode, agents = self.episode, list(self.agents)
-        if order is not None and order not in ORDERS:
-            raise ScenarioError(f"--order must be one of {', '.join(ORDERS)}, got {order!r}")
+        if o.order is not None and o.order not in ORDERS:
+            raise ScenarioError(f"--order must be one of {', '.join(ORDERS)}, got {o.order!r}")
         try:
-            if seed is not None:
-                episode = dataclasses.replace(episode, seed=check_seed(seed, "--seed"))
-            if order is not None:
-                episode = dataclasses.replace(episode, order=order)
-            if steps is not None:
-                episode = dataclasses.replace(episode, steps=check_steps(steps, "--steps"))
-            if stop_at_goal is not None:
-                episode = dataclasses.replace(episode, stop_at_goal=stop_at_goal)
-            if num_samples is not None:
-                D = check_samples(num_samples, "--samples")
+            if o.seed is not None:
+                episode = dataclasses.replace(episode, seed=check_seed(o.seed, "--seed"))
+            if o.order is not None:
+                episode = dataclasses.replace(episode, order=o.order)
+            if o.steps is not None:
+                episode = dataclasses.replace(episode, steps=check_steps(o.steps, "--steps"))
+            if o.stop_at_goal is not None:
+                episode = dataclasses.replace(episode, stop_at_goal=o.stop_at_goal)
+            if o.samples is not None:
+                D = check_samples(o.samples, "--samples")
                 agents = [dataclasses.replace(a, num_samples=D) for a in agents]
-            if beta is not None:  # a fixed beta for everyone: no budget
-                b = check_beta(beta, "--beta")
+            if o.beta is not None:  # a fixed beta for everyone: no budget
+                b = check_beta(o.beta, "--beta")
                 agents = [dataclasses.replace(a, beta=b, kl_budget_bits=None) for a in agents]
         except LimitError as e:
             raise ScenarioError(str(e)) from None
-        if kl_budget_bits is not None:
+        if o.kl_budget_bits is not None:
             try:
-                K = check_budget(kl_budget_bits, "--kl-budget-bits")
+                K = check_budget(o.kl_budget_bits, "--kl-budget-bits")
             except ValueError as e:
                 raise ScenarioError(str(e)) from None
             agents = [dataclasses.replace(a, kl_budget_bits=K) for a in agents]
-        if prior is not None:
+        if o.prior is not None:
             try:
-                spec = parse_prior_spec(prior)
+                spec = parse_prior_spec(o.prior)
             except PriorSpecError as e:
                 raise ScenarioError(f"--prior: {e}") from None
             agents = [dataclasses.replace(a, prior=spec) for a in agents]
