@@ -169,7 +169,7 @@ class Setup:
 
 
 def bench(rounds: int, block: int, warmup: int, size: int) -> dict:
-    from coordinator.keys import init_keys
+    from coordinator.certificates import init_keys
 
     with tempfile.TemporaryDirectory() as tmp:
         keys_dir = str(Path(tmp) / "keys")

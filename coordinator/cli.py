@@ -14,13 +14,14 @@ SCENARIO is a shipped scenario's name (``coordinator scenarios`` lists them) or 
 Exit codes of `launch`: 0 the run completed (whatever its outcome; read ``success``), 2 bad
 input, 3 a part the run needs died (the world): the summary covers what was flown and its
 ``end_reason`` says when, 130 interrupted (Ctrl-C). The operator commands' codes are in
-`coordinator.opscli`.
+`coordinator.opscli`. Every subcommand's command line is generated (tyro) from its dataclass;
+the agent commands' from the table of `bus_schemas.commands`.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import sys
@@ -28,74 +29,123 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
-from runtime.session import DEFAULT_ENDPOINT
-from scenario.files import ScenarioError, load_scenario, shipped_scenarios
+import tyro
+
+from coordinator.certificates import KeysError, add_agents, init_keys, load_keys
+from coordinator.inprocess import RunInterruptedError, run_in_process
+from coordinator.launch import DistributedRun, LaunchError, run_distributed
+from coordinator.opscli import (
+    AGENT_COMMANDS,
+    PlotArgs,
+    RecordArgs,
+    StatusArgs,
+    SummaryArgs,
+    ViewArgs,
+    WatchArgs,
+    run_op,
+)
+from coordinator.summary import format_summary
+from runtime.process import stop_on_signals
+from runtime.session import DEFAULT_ENDPOINT, BusConfigError, open_session, router_config
+from scenario.files import Scenario, ScenarioError, load_scenario, shipped_scenarios
+from scenario.overrides import Overrides, OverridesArg
 
 EXIT_OK = 0
 EXIT_USAGE = 2
 EXIT_PART_LOST = 3  # a process the run needs (the world) died; the summary covers what was flown
 EXIT_INTERRUPTED = 130
-OPS = (
-    "status",
-    "watch",
-    "set-prior",
-    "set-beta",
-    "set-budget",
-    "set-goal",
-    "pause",
-    "resume",
-    "land",
-    "estop",
-    "record",
-    "plot",
-    "summary",
-    "view",
-)
+Plain = tyro.conf.FlagCreatePairsOff  # a boolean is a plain --flag
+Positional = tyro.conf.Positional
+
+
+def _stderr_is_terminal() -> bool:
+    return sys.stderr.isatty()
 
 
 @dataclass(frozen=True)
 class LaunchConfig:
-    """Options of `coordinator launch`.
+    """fly a scenario in simulation and print a summary"""
 
-    Attributes:
-        scenario: shipped scenario name or TOML path.
-        in_process: plan every agent in this process.
-        json: print the summary as one JSON object instead of a table.
-        plot: write a PNG of the trajectories here.
-        seed, samples, prior, order, beta, steps: overrides of the scenario's values.
-        progress: show a progress bar on stderr.
+    scenario: Annotated[str, Positional, tyro.conf.arg(metavar="SCENARIO")]
+    """shipped scenario name or path to a TOML file"""
+    in_process: Annotated[bool, Plain] = False
+    """plan every agent in this process"""
+    json: Annotated[bool, Plain] = False
+    """print the summary as one JSON object"""
+    plot: Annotated[Path | None, tyro.conf.arg(metavar="PNG")] = None
+    """write the trajectories to this PNG"""
+    overrides: OverridesArg = dataclasses.field(default_factory=Overrides)
+    progress: bool = dataclasses.field(default_factory=_stderr_is_terminal)
+    """progress bar on stderr (default: when stderr is a terminal)"""
+    lockstep: Annotated[bool, Plain] = False
+    """distributed: the world waits for every agent's plan each tick (reproducible)"""
+    view: Annotated[bool, Plain] = False
+    """distributed: show the run in the rerun viewer"""
+    view_save: Annotated[Path | None, tyro.conf.arg(metavar="RRD")] = None
+    """distributed: save the view"""
+    secure: Annotated[bool, Plain] = False
+    """distributed: a secured bus (mutual TLS, ACL); fresh keys unless --keys"""
+    keys: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
+    """with --secure: this key set (coordinator keys)"""
+    sitl: Annotated[bool, Plain] = False
+    """fly simulated Crazyflies through cflib and the deploy bridge (docs/deploy.md)"""
+    listen: Annotated[str, tyro.conf.arg(metavar="ENDPOINT")] = DEFAULT_ENDPOINT
+    """distributed: where the embedded bus listens"""
+    record: Annotated[Path | None, tyro.conf.arg(metavar="MCAP")] = None
+    """distributed: record every bus message"""
+
+
+@dataclass(frozen=True)
+class BusArgs:
+    """run the embedded bus (a Zenoh router) until Ctrl-C
+
+    For agents and worlds started by hand.
     """
 
-    scenario: str
-    in_process: bool = False
-    json: bool = False
-    plot: Path | None = None
-    seed: int | None = None
-    samples: int | None = None
-    prior: str | None = None
-    order: str | None = None
-    beta: float | None = None
-    steps: int | None = None
-    progress: bool = False
-    lockstep: bool = False
-    listen: str = DEFAULT_ENDPOINT
-    record: Path | None = None
-    sitl: bool = False
-    kl_budget_bits: float | None = None
-    secure: bool = False
-    keys: Path | None = None
-    view: bool = False
-    view_save: Path | None = None
+    listen: Annotated[str, tyro.conf.arg(metavar="ENDPOINT")] = DEFAULT_ENDPOINT
+    """where to listen"""
+    keys: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
+    """secure it: mutual TLS and the ACL of this key set"""
+
+
+@dataclass(frozen=True)
+class KeysArgs:
+    """make the certificates of a secured bus
+
+    A CA and one certificate and key per identity (coordinator, world, deploy, router, each
+    agent); keys are readable by their owner only.
+    """
+
+    action: Annotated[Literal["init", "add"], Positional]
+    """init a key set, or add agents"""
+    dir: Annotated[Path, Positional, tyro.conf.arg(metavar="DIR")]
+    """the key set's folder"""
+    agents: Annotated[str | None, tyro.conf.arg(metavar="IDS")] = None
+    """agent ids, comma-separated: cf1,cf2,..."""
+    host: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="HOST")] = ()
+    """init: a host name or IP the router is reached at (besides 127.0.0.1), repeatable"""
+    force: Annotated[bool, Plain] = False
+    """replace existing files"""
+
+
+@dataclass(frozen=True)
+class ScenariosArgs:
+    """list the shipped scenarios"""
 
 
 class CliError(Exception):
     """Raised for bad command-line input; the message is printed and the exit code is 2."""
 
 
-def launch(cfg: LaunchConfig) -> int:
-    """Run `coordinator launch`; return the exit code."""
-    if not cfg.in_process and cfg.order == "sequential":
+def check_launch(cfg: LaunchConfig) -> None:
+    """Refuse options that contradict each other, naming the flags.
+
+    Raises:
+        CliError: two options that do not go together, or a missing output folder.
+    """
+    if not cfg.in_process and cfg.overrides.order == "sequential":
         raise CliError(
             "--order sequential needs --in-process: agents in separate processes answer each "
             "other's previous plans (the simultaneous order)"
@@ -120,46 +170,39 @@ def launch(cfg: LaunchConfig) -> int:
         )
     if cfg.plot is not None and not cfg.plot.parent.is_dir():
         raise CliError(f"--plot: folder {str(cfg.plot.parent)!r} does not exist")
+
+
+def resolve_scenario(cfg: LaunchConfig) -> Scenario:
+    """The scenario the run flies: loaded once, with the overrides applied (and, distributed,
+    the simultaneous order, which is the only one agents in separate processes can play).
+
+    Raises:
+        CliError: the scenario cannot be loaded or an override is bad.
+    """
     try:
-        scenario = load_scenario(cfg.scenario).with_overrides(
-            seed=cfg.seed,
-            num_samples=cfg.samples,
-            prior=cfg.prior,
-            order=cfg.order,
-            beta=cfg.beta,
-            steps=cfg.steps,
-            kl_budget_bits=cfg.kl_budget_bits,
-        )
+        scenario = load_scenario(cfg.scenario).with_overrides(cfg.overrides)
     except ScenarioError as e:
         raise CliError(str(e)) from None
-    # The planner (and its compiled kernels) load only when a run needs them.
-    from coordinator.inprocess import RunInterruptedError, run_in_process
-    from coordinator.summary import format_summary
-    from runtime.process import stop_on_signals
+    return scenario if cfg.in_process else scenario.with_overrides(order="simultaneous")
 
+
+def launch(cfg: LaunchConfig) -> int:
+    """Run `coordinator launch`; return the exit code."""
+    check_launch(cfg)
+    scenario = resolve_scenario(cfg)
     try:
         with stop_on_signals() as stop, contextlib.ExitStack() as stack:
             if cfg.in_process:
                 _, summary = run_in_process(scenario, progress=cfg.progress, stop=stop)
             else:
-                from coordinator.launch import DistributedRun, LaunchError, run_distributed
-
-                keys = stack.enter_context(_run_keys(cfg, scenario.ids))
                 run = DistributedRun(
-                    scenario_arg=cfg.scenario,
-                    scenario=scenario.with_overrides(order="simultaneous"),
+                    scenario=scenario,
                     lockstep=cfg.lockstep,
                     endpoint=cfg.listen,
-                    seed=cfg.seed,
-                    samples=cfg.samples,
-                    prior=cfg.prior,
-                    beta=cfg.beta,
-                    steps=cfg.steps,
                     progress=cfg.progress,
                     record=cfg.record,
                     sitl=cfg.sitl,
-                    kl_budget_bits=cfg.kl_budget_bits,
-                    keys_dir=keys,
+                    keys_dir=stack.enter_context(_run_keys(cfg, scenario.ids)),
                     view=cfg.view,
                     view_save=cfg.view_save,
                 )
@@ -171,7 +214,7 @@ def launch(cfg: LaunchConfig) -> int:
         print(f"coordinator: {str(e) or 'interrupted'}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if cfg.plot is not None:
-        from coordinator.plot import plot_summary
+        from coordinator.plot import plot_summary  # matplotlib (about 0.6 s): only to draw
 
         plot_summary(scenario, summary, cfg.plot)
     if cfg.json:
@@ -190,8 +233,6 @@ def _run_keys(cfg: LaunchConfig, agents: list[str]) -> Iterator[Path | None]:
     if not cfg.secure:
         yield None
         return
-    from coordinator.keys import KeysError, init_keys, load_keys
-
     try:
         if cfg.keys is not None:
             missing = sorted(set(agents) - set(load_keys(cfg.keys).agents))
@@ -210,25 +251,20 @@ def _run_keys(cfg: LaunchConfig, agents: list[str]) -> Iterator[Path | None]:
         raise CliError(str(e)) from None
 
 
-def run_bus(endpoint: str, keys_dir: Path | None = None) -> int:
-    """`coordinator bus`: host the router until SIGINT or SIGTERM; with ``keys_dir``, secured:
+def run_bus(args: BusArgs) -> int:
+    """`coordinator bus`: host the router until SIGINT or SIGTERM; with ``--keys``, secured:
     clients must present a certificate of that key set's CA, and the ACL gives each identity
     only its own rights (docs/security.md)."""
-    from runtime.process import stop_on_signals
-    from runtime.session import BusConfigError, open_session, router_config
-
     agents: tuple[str, ...] = ()
-    if keys_dir is not None:
-        from coordinator.keys import KeysError, load_keys
-
+    if args.keys is not None:
         try:
-            agents = tuple(load_keys(keys_dir).agents)
+            agents = tuple(load_keys(args.keys).agents)
         except KeysError as e:
             raise CliError(str(e)) from None
     try:
-        bus = router_config(endpoint, keys_dir=keys_dir, agent_ids=agents)
+        bus = router_config(args.listen, keys_dir=args.keys, agent_ids=agents)
         with stop_on_signals() as stop, open_session(bus):
-            how = f"secured (mutual TLS, ACL for {', '.join(agents)})" if keys_dir else "plain"
+            how = f"secured (mutual TLS, ACL for {', '.join(agents)})" if args.keys else "plain"
             print(
                 f"bus: Zenoh router listening on {', '.join(bus.listen)}, {how}; Ctrl-C stops it",
                 file=sys.stderr,
@@ -239,14 +275,12 @@ def run_bus(endpoint: str, keys_dir: Path | None = None) -> int:
     return EXIT_OK
 
 
-def run_keys(args: argparse.Namespace) -> int:
+def run_keys(args: KeysArgs) -> int:
     """`coordinator keys init DIR --agents ...` and `coordinator keys add DIR --agents ...`."""
-    from coordinator.keys import KeysError, add_agents, init_keys
-
     agents = [a for a in (args.agents or "").split(",") if a]
     try:
         if args.action == "init":
-            ks = init_keys(args.dir, agents, hosts=args.host or (), force=args.force)
+            ks = init_keys(args.dir, agents, hosts=args.host, force=args.force)
         else:
             if not agents:
                 raise CliError("keys add: give --agents cf3,cf4,...")
@@ -257,172 +291,39 @@ def run_keys(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="coordinator", description="Operate a team of bounded-rational drones."
-    )
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    la = sub.add_parser(
-        "launch",
-        help="fly a scenario in simulation and print a summary",
-        description="Fly a scenario in simulation and print a summary.",
-    )
-    la.add_argument(
-        "scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file"
-    )
-    la.add_argument("--in-process", action="store_true", help="plan every agent in this process")
-    la.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    la.add_argument("--plot", type=Path, metavar="PNG", help="write the trajectories to this PNG")
-    la.add_argument("--seed", type=int, help="run seed (overrides the scenario)")
-    la.add_argument("--samples", type=int, metavar="D", help="samples per update for every agent")
-    la.add_argument(
-        "--prior", metavar="SPEC", help="prior for every agent, e.g. 'gaussian:sigma=0.5'"
-    )
-    la.add_argument("--order", choices=["sequential", "simultaneous"], help="IBR order")
-    la.add_argument("--beta", type=float, help="rationality level for every agent")
-    la.add_argument(
-        "--kl-budget-bits",
-        type=float,
-        metavar="K",
-        help="an information budget [bits] for every agent instead of a fixed beta",
-    )
-    la.add_argument("--steps", type=int, metavar="T", help="most executed steps")
-    la.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
-    la.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="distributed: the world waits for every agent's plan each tick (reproducible)",
-    )
-    la.add_argument(
-        "--view", action="store_true", help="distributed: show the run in the rerun viewer"
-    )
-    la.add_argument("--view-save", type=Path, metavar="RRD", help="distributed: save the view")
-    la.add_argument(
-        "--secure",
-        action="store_true",
-        help="distributed: a secured bus (mutual TLS, ACL); fresh keys unless --keys",
-    )
-    la.add_argument(
-        "--keys", type=Path, metavar="DIR", help="with --secure: this key set (coordinator keys)"
-    )
-    la.add_argument(
-        "--sitl",
-        action="store_true",
-        help="fly simulated Crazyflies through cflib and the deploy bridge (docs/deploy.md)",
-    )
-    la.add_argument(
-        "--listen",
-        default=DEFAULT_ENDPOINT,
-        metavar="ENDPOINT",
-        help=f"distributed: where the embedded bus listens (default {DEFAULT_ENDPOINT})",
-    )
-    bus = sub.add_parser(
-        "bus",
-        help="run the embedded bus (a Zenoh router) until Ctrl-C",
-        description="Run the embedded bus for agents and worlds started by hand.",
-    )
-    bus.add_argument(
-        "--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help="where to listen"
-    )
-    bus.add_argument(
-        "--keys", type=Path, metavar="DIR", help="secure it: mutual TLS and the ACL of this key set"
-    )
-    keys = sub.add_parser(
-        "keys",
-        help="make the certificates of a secured bus",
-        description="A CA and one certificate and key per identity (coordinator, world, "
-        "deploy, router, each agent); keys are readable by their owner only.",
-    )
-    keys.add_argument("action", choices=["init", "add"], help="init a key set, or add agents")
-    keys.add_argument("dir", type=Path, metavar="DIR")
-    keys.add_argument("--agents", metavar="IDS", help="agent ids, comma-separated: cf1,cf2,...")
-    keys.add_argument(
-        "--host",
-        action="append",
-        metavar="HOST",
-        help="init: a host name or IP the router is reached at (besides 127.0.0.1), repeatable",
-    )
-    keys.add_argument("--force", action="store_true", help="replace existing files")
-    la.add_argument(
-        "--record", type=Path, metavar="MCAP", help="distributed: record every bus message"
-    )
-    from runtime.session import add_bus_arguments
+def run_scenarios(args: ScenariosArgs) -> int:
+    """`coordinator scenarios`: each shipped scenario's name and description."""
+    for name in shipped_scenarios():
+        print(f"{name:<14} {load_scenario(name).description}")
+    return EXIT_OK
 
-    st = sub.add_parser("status", help="the team: every agent, its prior, goal, plan age, ...")
-    st.add_argument("--json", action="store_true", help="one JSON object")
-    add_bus_arguments(st, identity="coordinator")
-    wa = sub.add_parser("watch", help="status, refreshed every second until Ctrl-C")
-    wa.add_argument("--period-s", type=float, default=1.0, help="refresh period")
-    add_bus_arguments(wa, identity="coordinator")
-    for name, help_text in (
-        ("set-prior", "swap an agent's prior at runtime"),
-        ("set-beta", "change an agent's rationality level (a fixed beta: drops a budget)"),
-        ("set-budget", "give an agent an information budget [bits] instead of a fixed beta"),
-        ("set-goal", "change an agent's goal"),
-        ("pause", "hold position and stop planning"),
-        ("resume", "plan again"),
-        ("land", "descend and stop"),
-        ("estop", "emergency stop, at once"),
-    ):
-        c = sub.add_parser(name, help=help_text, description=help_text)
-        c.add_argument("agent", nargs="?", metavar="AGENT", help="agent id (or --all)")
-        c.add_argument(
-            "--all",
-            action="store_true",
-            help="every agent"
-            + (", every Crazyflie and the world" if name == "estop" else "")
-            + (" and every Crazyflie" if name == "land" else ""),
-        )
-        if name == "set-prior":
-            c.add_argument(
-                "spec", metavar="SPEC", help="prior spec, e.g. informed:model=p.onnx,sigma=0.5"
-            )
-        if name == "set-beta":
-            c.add_argument("beta", type=float, metavar="BETA")
-        if name == "set-budget":
-            c.add_argument("bits", type=float, metavar="BITS")
-        if name == "set-goal":
-            c.add_argument("goal", type=float, nargs=3, metavar=("X", "Y", "Z"))
-        # An agent answers set-prior once it has loaded and checked the prior: the first
-        # informed prior in an agent imports onnxruntime and loads its kernels (1-3 s on a
-        # loaded 2-core machine). Every other command is answered at once.
-        wait = 10.0 if name == "set-prior" else 3.0
-        c.add_argument(
-            "--timeout-s", type=float, default=wait, help=f"wait this long for the acks ({wait:g})"
-        )
-        add_bus_arguments(c, identity="coordinator")
-    vw = sub.add_parser("view", help="the run in 3D in the rerun viewer, or an .rrd file of it")
-    vw.add_argument("--save", type=Path, metavar="FILE", help="write the view to this .rrd file")
-    vw.add_argument(
-        "--spawn",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="open the rerun viewer (default: when stdout is a terminal)",
+
+SUBCOMMANDS: dict[str, type] = {
+    "launch": LaunchConfig,
+    "bus": BusArgs,
+    "keys": KeysArgs,
+    "status": StatusArgs,
+    "watch": WatchArgs,
+    **AGENT_COMMANDS,
+    "view": ViewArgs,
+    "record": RecordArgs,
+    "plot": PlotArgs,
+    "summary": SummaryArgs,
+    "scenarios": ScenariosArgs,
+}
+"""``coordinator``'s subcommands, in the order ``--help`` lists them."""
+
+RUNNERS = {LaunchConfig: launch, BusArgs: run_bus, KeysArgs: run_keys, ScenariosArgs: run_scenarios}
+
+
+def parse_args(argv: Sequence[str] | None = None):
+    """The subcommand's arguments (a dataclass of `SUBCOMMANDS`); exits 2 on bad input."""
+    return tyro.extras.subcommand_cli_from_dict(
+        SUBCOMMANDS,
+        args=argv,
+        prog="coordinator",
+        description="Operate a team of bounded-rational drones.",
     )
-    vw.add_argument(
-        "--duration-s", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)"
-    )
-    vw.add_argument("--port", type=int, default=9876, help="the viewer's port on 127.0.0.1")
-    add_bus_arguments(vw, identity="coordinator")
-    rec = sub.add_parser("record", help="record every bus message to an MCAP file until Ctrl-C")
-    rec.add_argument("file", type=Path, metavar="FILE")
-    rec.add_argument("--duration-s", type=float, help="stop after this long")
-    add_bus_arguments(rec, identity="coordinator")
-    pl = sub.add_parser("plot", help="draw the trajectories of a recording or a run record")
-    pl.add_argument("file", type=Path, metavar="FILE", help="an MCAP recording or run.json")
-    pl.add_argument("--out", type=Path, help="PNG to write (default: FILE with .png)")
-    pl.add_argument("--scenario", help="run record: its scenario file, when not a shipped one")
-    sm = sub.add_parser("summary", help="the summary of a world's run record (run.json)")
-    sm.add_argument("file", type=Path, metavar="FILE", help="sim-world --record's run.json")
-    sm.add_argument("--scenario", help="its scenario file, when not a shipped one")
-    sm.add_argument("--json", action="store_true", help="one JSON object")
-    sub.add_parser("scenarios", help="list the shipped scenarios")
-    return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -435,44 +336,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    parser = _build_parser()
-    args = parser.parse_args(argv)
+    args = parse_args(argv)
     try:
-        if args.command == "bus":
-            return run_bus(args.listen, args.keys)
-        if args.command == "keys":
-            return run_keys(args)
-        if args.command in OPS:
-            from coordinator.opscli import run_op
-
-            return run_op(args)
-        if args.command == "scenarios":
-            for name in shipped_scenarios():
-                print(f"{name:<14} {load_scenario(name).description}")
-            return EXIT_OK
-        cfg = LaunchConfig(
-            scenario=args.scenario,
-            in_process=args.in_process,
-            json=args.json,
-            plot=args.plot,
-            seed=args.seed,
-            samples=args.samples,
-            prior=args.prior,
-            order=args.order,
-            beta=args.beta,
-            steps=args.steps,
-            progress=sys.stderr.isatty() if args.progress is None else args.progress,
-            lockstep=args.lockstep,
-            listen=args.listen,
-            record=args.record,
-            sitl=args.sitl,
-            kl_budget_bits=args.kl_budget_bits,
-            secure=args.secure,
-            keys=args.keys,
-            view=args.view,
-            view_save=args.view_save,
-        )
-        return launch(cfg)
+        runner = RUNNERS.get(type(args))
+        return runner(args) if runner is not None else run_op(args)
     except CliError as e:
         print(f"coordinator: error: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -1,4 +1,6 @@
-"""The operator subcommands of `coordinator`: status, watch, the agent commands, record, plot.
+"""The operator subcommands of `coordinator`: status, watch, the agent commands, view, record,
+plot, summary. Their command lines are generated (tyro) from the dataclasses here; the agent
+commands' from the table of `bus_schemas.commands`, one subcommand per operator kind.
 
 Exit codes: 0 done (every ack ok), 1 the bus, the world or an agent could not be reached, or a
 command was refused (the reason is printed), 2 bad input.
@@ -6,12 +8,22 @@ command was refused (the reason is printed), 2 bad input.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
+import numpy as np
+import tyro
+
+from agent.planner.budget import check_budget
+from agent.planner.geometry import Obstacles
+from agent.planner.mapview import map_obstacles
+from bus_schemas.commands import BY_KIND, COMMANDS, SET_PRIOR, CommandSpec
+from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
 from bus_schemas.messages import Command
 from coordinator.ops import (
     OpError,
@@ -22,10 +34,143 @@ from coordinator.ops import (
     send_command,
     set_prior_command,
 )
+from coordinator.record import Recorder, RecordingError, read_trajectories
+from coordinator.summary import format_summary, record_to_result, summarize
+from coordinator.view import DEFAULT_VIEWER_PORT, ViewError, run_view
+from coordinator.watch import run_watch
+from ibr_limits import LimitError, check_beta, check_point
 from runtime.process import stop_on_signals
-from runtime.session import BusConfig, BusConfigError, bus_from_args, open_session
+from runtime.session import BusConfig, BusConfigError, BusFlags, BusFlagsArg, open_session
+from scenario.files import Scenario, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+Plain = tyro.conf.FlagCreatePairsOff  # a boolean is a plain --flag
+Positional = tyro.conf.Positional
+
+
+def _bus_flags() -> BusFlags:
+    return BusFlags()
+
+
+@dataclass(frozen=True)
+class StatusArgs:
+    """the team: every agent, its prior, goal, plan age, ..."""
+
+    json: Annotated[bool, Plain] = False
+    """one JSON object"""
+    bus: BusFlagsArg = dataclasses.field(default_factory=_bus_flags)
+
+
+@dataclass(frozen=True)
+class WatchArgs:
+    """status, refreshed every second until Ctrl-C"""
+
+    period_s: float = 1.0
+    """refresh period"""
+    bus: BusFlagsArg = dataclasses.field(default_factory=_bus_flags)
+
+
+def _stdout_is_terminal() -> bool:
+    return sys.stdout.isatty()
+
+
+@dataclass(frozen=True)
+class ViewArgs:
+    """the run in 3D in the rerun viewer, or an .rrd file of it"""
+
+    save: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """write the view to this .rrd file"""
+    spawn: bool = dataclasses.field(default_factory=_stdout_is_terminal)
+    """open the rerun viewer (default: when stdout is a terminal)"""
+    duration_s: Annotated[float | None, tyro.conf.arg(metavar="S")] = None
+    """stop after S seconds (default: Ctrl-C)"""
+    port: int = DEFAULT_VIEWER_PORT
+    """the viewer's port on 127.0.0.1"""
+    bus: BusFlagsArg = dataclasses.field(default_factory=_bus_flags)
+
+
+@dataclass(frozen=True)
+class RecordArgs:
+    """record every bus message to an MCAP file until Ctrl-C"""
+
+    file: Annotated[Path, Positional, tyro.conf.arg(metavar="FILE")]
+    """the MCAP file to write"""
+    duration_s: float | None = None
+    """stop after this long"""
+    bus: BusFlagsArg = dataclasses.field(default_factory=_bus_flags)
+
+
+@dataclass(frozen=True)
+class PlotArgs:
+    """draw the trajectories of a recording or a run record"""
+
+    file: Annotated[Path, Positional, tyro.conf.arg(metavar="FILE")]
+    """an MCAP recording or run.json"""
+    out: Path | None = None
+    """PNG to write (default: FILE with .png)"""
+    scenario: str | None = None
+    """run record: its scenario file, when not a shipped one"""
+
+
+@dataclass(frozen=True)
+class SummaryArgs:
+    """the summary of a world's run record (run.json)"""
+
+    file: Annotated[Path, Positional, tyro.conf.arg(metavar="FILE")]
+    """sim-world --record's run.json"""
+    scenario: str | None = None
+    """its scenario file, when not a shipped one"""
+    json: Annotated[bool, Plain] = False
+    """one JSON object"""
+
+
+@dataclass(frozen=True)
+class AgentCommandArgs:
+    """A command to one agent or all; one subclass per operator kind of `bus_schemas.commands`
+    (`command_args`), with its value (if any) as a second positional argument."""
+
+    agent: Annotated[str | None, Positional, tyro.conf.arg(metavar="AGENT")] = None
+    """agent id (or --all)"""
+    kind: ClassVar[str]
+
+
+_VALUE_TYPES = {"text": str | None, "number": float | None, "point": tuple[float, ...] | None}
+
+
+def _all_help(spec: CommandSpec) -> str:
+    if "world" in spec.targets:
+        return "every agent, every Crazyflie and the world"
+    return "every agent and every Crazyflie" if "deploy" in spec.targets else "every agent"
+
+
+def command_args(spec: CommandSpec) -> type[AgentCommandArgs]:
+    """The dataclass of ``coordinator KIND``'s command line, from its row of the table."""
+    fields: list[tuple[str, Any, Any]] = []
+    if spec.value is not None:
+        value_arg = tyro.conf.arg(metavar=" ".join(spec.metavar), help=f"{spec.field} to send")
+        typ = Annotated[_VALUE_TYPES[spec.value], Positional, value_arg]  # type: ignore[valid-type]
+        fields.append(("value", typ, dataclasses.field(default=None)))
+    timeout = tyro.conf.arg(help=f"wait this long for the acks ({spec.ack_timeout_s:g})")
+    fields += [
+        ("all", Annotated[bool, Plain, tyro.conf.arg(help=_all_help(spec))], False),
+        ("timeout_s", Annotated[float, timeout], spec.ack_timeout_s),
+        ("bus", BusFlagsArg, dataclasses.field(default_factory=_bus_flags)),
+    ]
+    name = "".join(w.title() for w in spec.kind.split("-")) + "Args"
+    cls = dataclasses.make_dataclass(
+        name, fields, bases=(AgentCommandArgs,), frozen=True, namespace={"kind": spec.kind}
+    )
+    cls.__doc__ = spec.help
+    cls.__module__ = __name__
+    return cls
+
+
+AGENT_COMMANDS: dict[str, type[AgentCommandArgs]] = {
+    c.kind: command_args(c) for c in COMMANDS if c.operator
+}
+"""``coordinator KIND``'s arguments for every operator kind of the table, in its order."""
+
+OpArgs = StatusArgs | WatchArgs | ViewArgs | RecordArgs | PlotArgs | SummaryArgs | AgentCommandArgs
 
 
 def _err(msg: str, code: int) -> int:
@@ -43,44 +188,28 @@ def _session(bus: BusConfig):
         ) from None
 
 
-COMMANDS = ("set-prior", "set-beta", "set-budget", "set-goal", "pause", "resume", "land", "estop")
-
-
-def run_op(args: argparse.Namespace) -> int:
+def run_op(args: OpArgs) -> int:
+    """Run one operator subcommand; return its exit code."""
     try:
-        if args.command == "plot":
+        if isinstance(args, PlotArgs):
             return _plot(args)
-        if args.command == "summary":
+        if isinstance(args, SummaryArgs):
             return _summary(args)
         cmd = None
-        if args.command in COMMANDS:
-            cmd = _build(args)  # bad input is refused before the bus is asked anything
-        bus = bus_from_args(args, identity="coordinator")
+        if isinstance(args, AgentCommandArgs):
+            cmd = build(args)  # bad input is refused before the bus is asked anything
+        bus = args.bus.to_bus(identity="coordinator")
         with _session(bus) as session:
-            if args.command == "status":
-                snap = collect_status(session)
-                snap["bus"] = {
-                    "secured": bus.secured,
-                    "identity": bus.identity,
-                    "endpoints": list(bus.connect or bus.listen),
-                }
-                if snap["world"] is None and not snap["agents"]:
-                    return _err("no world and no agents on the bus", EXIT_FAILED)
-                print(json.dumps(snap) if args.json else format_status(snap))
-                return (
-                    EXIT_OK
-                    if snap["world"] is not None
-                    else _err("no world on the bus", EXIT_FAILED)
-                )
-            if args.command == "watch":
-                from coordinator.watch import run_watch
-
+            if isinstance(args, StatusArgs):
+                return _status(session, bus, args)
+            if isinstance(args, WatchArgs):
                 with stop_on_signals() as stop:
                     return run_watch(session, args.period_s, stop)
-            if args.command == "view":
+            if isinstance(args, ViewArgs):
                 return _view(session, args)
-            if args.command == "record":
+            if isinstance(args, RecordArgs):
                 return _record(session, args)
+            assert cmd is not None and isinstance(args, AgentCommandArgs)
             return _send(session, cmd, args)
     except OpInputError as e:
         return _err(str(e), EXIT_USAGE)
@@ -90,73 +219,111 @@ def run_op(args: argparse.Namespace) -> int:
         return _err(str(e), EXIT_USAGE)
 
 
-def _build(args: argparse.Namespace) -> Command:
+def _status(session, bus: BusConfig, args: StatusArgs) -> int:
+    snap = collect_status(session)
+    snap["bus"] = {
+        "secured": bus.secured,
+        "identity": bus.identity,
+        "endpoints": list(bus.connect or bus.listen),
+    }
+    if snap["world"] is None and not snap["agents"]:
+        return _err("no world and no agents on the bus", EXIT_FAILED)
+    print(json.dumps(snap) if args.json else format_status(snap))
+    return EXIT_OK if snap["world"] is not None else _err("no world on the bus", EXIT_FAILED)
+
+
+_CHECKS: dict[str, Callable[[Any], Any]] = {  # a value's check, by the Command field it fills
+    "beta": lambda v: check_beta(v, "BETA"),
+    "budget_bits": lambda v: check_budget(v, "BITS"),
+    "goal": lambda v: check_point(v, "the goal"),
+}
+
+
+def _target_and_value(args: AgentCommandArgs) -> tuple[str, Any]:
+    """The target (an id, or ``*``) and the value of the command line.
+
+    With ``--all``, the value's first word lands in the AGENT position (``set-beta --all 0.3``):
+    it is moved back to the value.
+
+    Raises:
+        OpInputError: no target or two, or a missing or malformed value.
+    """
+    spec = BY_KIND[args.kind]
+    agent, value = args.agent, getattr(args, "value", None)
+    if args.all and agent is not None and spec.value is not None:
+        word, agent = agent, None
+        try:
+            if spec.value == "number" and value is None:
+                value = float(word)
+            elif spec.value == "point":
+                value = (float(word), *(value or ()))
+            elif value is None:
+                value = word
+        except ValueError:
+            raise OpInputError(f"{spec.metavar[0]}: {word!r} is not a number") from None
+    if bool(agent) == bool(args.all):
+        raise OpInputError(f"{args.kind}: give one AGENT or --all")
+    if spec.value is not None and value is None:
+        raise OpInputError(f"{args.kind}: give {' '.join(spec.metavar)}")
+    if spec.value == "point" and len(value) != len(spec.metavar):
+        raise OpInputError(f"{args.kind}: give {' '.join(spec.metavar)}, got {list(value)}")
+    return ("*" if args.all else str(agent)), value
+
+
+def build(args: AgentCommandArgs) -> Command:
     """The command the arguments ask for, checked.
 
     Raises:
         OpInputError: the target, a value or a model file is bad.
     """
-    from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
-    from ibr_limits import LimitError, check_beta, check_point
-
-    if bool(args.agent) == bool(args.all):
-        raise OpInputError(f"{args.command}: give one AGENT or --all")
     if not args.timeout_s > 0:
         raise OpInputError("--timeout-s must be > 0")
-    target = "*" if args.all else args.agent
+    target, value = _target_and_value(args)
+    spec = BY_KIND[args.kind]
     try:
         if target != "*":
             validate_agent_id(target)
-        if args.command == "set-prior":
-            return set_prior_command(target, args.spec)
-        if args.command == "set-beta":
-            return build_command("set-beta", target, beta=check_beta(args.beta, "BETA"))
-        if args.command == "set-budget":
-            from agent.planner.budget import check_budget
-
-            return build_command("set-budget", target, budget_bits=check_budget(args.bits, "BITS"))
-        if args.command == "set-goal":
-            return build_command("set-goal", target, goal=check_point(args.goal, "the goal"))
+        if spec.kind == SET_PRIOR:
+            return set_prior_command(target, value)
+        if spec.field is not None:
+            return build_command(spec.kind, target, **{spec.field: _CHECKS[spec.field](value)})
     except (InvalidAgentIdError, LimitError) as e:
         raise OpInputError(str(e)) from None
     except ValueError as e:  # a budget
         raise OpInputError(str(e)) from None
-    return build_command(args.command, target)
+    return build_command(spec.kind, target)
 
 
-def _send(session, cmd: Command, args: argparse.Namespace) -> int:
+def _send(session, cmd: Command, args: AgentCommandArgs) -> int:
     acks = send_command(session, cmd, timeout_s=args.timeout_s)
     failed = False
     for ack in sorted(acks, key=lambda a: a.agent_id):
         mark = "ok" if ack.ok else "REFUSED"
-        prior = f" (prior {ack.prior_id})" if args.command == "set-prior" and ack.prior_id else ""
+        prior = f" (prior {ack.prior_id})" if cmd.kind == SET_PRIOR and ack.prior_id else ""
         print(f"{ack.agent_id}: {mark}: {ack.message}{prior}")
         failed |= not ack.ok
     return EXIT_FAILED if failed else EXIT_OK
 
 
-def _view(session, args: argparse.Namespace) -> int:
-    spawn = sys.stdout.isatty() if args.spawn is None else args.spawn
+def _view(session, args: ViewArgs) -> int:
     if args.save is not None and not args.save.parent.is_dir():
         return _err(f"{args.save.parent}: no such folder", EXIT_USAGE)
-    if not spawn and args.save is None:
+    if not args.spawn and args.save is None:
         return _err("view: nothing to show: give --save FILE or --spawn", EXIT_USAGE)
     if args.duration_s is not None and not args.duration_s > 0:
         return _err("--duration-s must be > 0", EXIT_USAGE)
-    try:
-        from coordinator.view import ViewError, run_view
-    except ImportError:
-        return _err("coordinator view needs rerun-sdk: pip install -e '.[view]'", EXIT_USAGE)
     with stop_on_signals() as stop:
         try:
             st = run_view(
                 session,
                 save=args.save,
-                spawn=spawn,
+                spawn=args.spawn,
                 stop=stop,
                 duration_s=args.duration_s,
                 port=args.port,
             )
+        except ImportError:  # rerun-sdk: the 'view' extra
+            return _err("coordinator view needs rerun-sdk: pip install -e '.[view]'", EXIT_USAGE)
         except ViewError as e:
             return _err(str(e), EXIT_FAILED)
     print(
@@ -166,9 +333,7 @@ def _view(session, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _record(session, args: argparse.Namespace) -> int:
-    from coordinator.record import Recorder
-
+def _record(session, args: RecordArgs) -> int:
     if not args.file.parent.is_dir():
         return _err(f"{args.file.parent}: no such folder", EXIT_USAGE)
     with stop_on_signals() as stop:
@@ -180,16 +345,12 @@ def _record(session, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def run_record_summary(path: Path, scenario_arg: str | None) -> tuple[Any, dict]:
+def run_record_summary(path: Path, scenario_arg: str | None) -> tuple[Scenario, dict]:
     """The scenario and the summary of a world's run record (``sim-world --record``).
 
     Raises:
         OpInputError: the file is not a run record, or its scenario cannot be found.
     """
-    from coordinator.launch import record_to_result
-    from coordinator.summary import summarize
-    from scenario.files import ScenarioError, load_scenario
-
     try:
         record = json.loads(path.read_text())
         name, ids = record["scenario"], record["ids"]
@@ -232,9 +393,7 @@ def _is_mcap(path: Path) -> bool:
         return False
 
 
-def _summary(args: argparse.Namespace) -> int:
-    from coordinator.summary import format_summary
-
+def _summary(args: SummaryArgs) -> int:
     if _is_mcap(args.file):
         return _err(
             f"{args.file}: an MCAP recording: plot it (coordinator plot {args.file}); a summary "
@@ -246,27 +405,20 @@ def _summary(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _plot(args: argparse.Namespace) -> int:
-    if not _is_mcap(args.file) and args.file.suffix != ".mcap":  # a run record
-        from coordinator.plot import plot_summary
+def _plot(args: PlotArgs) -> int:
+    # coordinator.plot loads matplotlib (about 0.6 s): only for the commands that draw.
+    from coordinator.plot import plot_summary, plot_world
 
-        scenario, summary = run_record_summary(args.file, getattr(args, "scenario", None))
+    if not _is_mcap(args.file) and args.file.suffix != ".mcap":  # a run record
+        scenario, summary = run_record_summary(args.file, args.scenario)
         out = args.out or args.file.with_suffix(".png")
         plot_summary(scenario, summary, out)
         print(f"plot written to {out}")
         return EXIT_OK
-    from agent.planner.mapview import map_obstacles
-    from coordinator.plot import plot_world
-    from coordinator.record import RecordingError, read_trajectories
-
     try:
         world, ids, pos = read_trajectories(args.file)
     except RecordingError as e:
         return _err(str(e), EXIT_USAGE)
-    import numpy as np
-
-    from agent.planner.geometry import Obstacles
-
     if world is not None:
         obstacles = map_obstacles(world)
         goals = {a.id: a.goal for a in world.agents}

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import pytest
 
 from bus_schemas import keys
-from coordinator.keys import add_agents, init_keys
+from coordinator.certificates import add_agents, init_keys
 from runtime.security import (
     acl_rules,
     key_files,

@@ -267,7 +267,8 @@ def load_keys(dir: Path | str) -> KeySet:
 def _need_crypto() -> None:
     if x509 is None:
         raise ImportError(
-            "coordinator.keys needs the 'cryptography' package: pip install 'cryptography>=42'"
+            "coordinator.certificates needs the 'cryptography' package: "
+            "pip install 'cryptography>=42'"
         )
 
 
