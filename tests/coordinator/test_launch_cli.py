@@ -122,8 +122,11 @@ def test_human_summary_and_plot(tmp_path):
             ["launch", "env1", "--in-process", "--lockstep"],
             "--lockstep selects the distributed world's clock",
         ),
-        (["launch", "env1", "--in-process", "--order", "random"], "invalid choice: 'random'"),
-        (["launch", "env1", "--in-process", "--samples", "many"], "invalid int value: 'many'"),
+        (
+                ["launch", "env1", "--in-process", "--order", "random"],
+                "--order must be one of sequential, simultaneous, got 'random'",
+            ),
+        (["launch", "env1", "--in-process", "--samples", "many"], "Error parsing --samples"),
     ],
 )
 def test_bad_input_exits_2_with_a_clear_message(args, message):
