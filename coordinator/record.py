@@ -33,8 +33,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+import foxglove.messages as fm
 import msgspec
 import numpy as np
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from bus_schemas import keys
 from bus_schemas.messages import (
@@ -46,6 +49,14 @@ from bus_schemas.messages import (
     WorldMap,
     WorldState,
     decode,
+)
+from coordinator.palette import (
+    BOUNDS_COLOUR,
+    COLLIDED_COLOUR,
+    OBSTACLE_COLOUR,
+    OTHER_COLOUR,
+    PRIOR_COLOURS,
+    prior_kind_of,
 )
 
 log = logging.getLogger("coordinator.record")
@@ -236,8 +247,6 @@ class _Scene:
     statuses (on the writer thread)."""
 
     def __init__(self) -> None:
-        import foxglove.messages as fm
-
         self.fm = fm
         self.schema = fm.SceneUpdate.get_schema()
         self.world_entity = None
@@ -255,8 +264,6 @@ class _Scene:
         return fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(w=1.0))
 
     def on_map(self, m: WorldMap) -> None:
-        from coordinator.view import BOUNDS_COLOUR, OBSTACLE_COLOUR, prior_kind_of
-
         fm = self.fm
         self.drone_radius = m.drone_radius_m
         grey = self._colour(OBSTACLE_COLOUR, 0.5)
@@ -306,8 +313,6 @@ class _Scene:
             self.kinds.setdefault(a.id, prior_kind_of(a.prior))
 
     def on_plan(self, p: Plan) -> None:
-        from coordinator.view import prior_kind_of
-
         fm = self.fm
         pos = p.positions.to_numpy("positions", (None, 3))
         if p.origin is not None:
@@ -321,8 +326,6 @@ class _Scene:
         self.kinds.setdefault(st.agent_id, st.prior_kind)
 
     def update(self, st: WorldState, t_ns: int) -> bytes:
-        from coordinator.view import COLLIDED_COLOUR, OTHER_COLOUR, PRIOR_COLOURS
-
         fm = self.fm
         stamp = fm.Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
         entities = [] if self.world_entity is None else [self.world_entity]
@@ -396,16 +399,14 @@ class _Scene:
 class Recorder:
     """Subscribe to ``ibr/**`` on ``session`` and write an MCAP file until `close`.
 
-    ``foxglove`` (default on) adds the JSON channels and, when the foxglove-sdk is installed, the
-    scene. Counters: ``written`` (msgpack messages), ``dropped`` (queue full), ``json_written``,
+    ``foxglove`` (default on) adds the JSON channels and the foxglove-sdk scene.
+    Counters: ``written`` (msgpack messages), ``dropped`` (queue full), ``json_written``,
     ``json_skipped`` (did not decode: msgpack only), ``scene_written``.
     """
 
     def __init__(
         self, session, path: str | Path, *, queue_size: int = 20000, foxglove: bool = True
     ) -> None:
-        from mcap.writer import Writer
-
         self.path = Path(path)
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file)
@@ -425,10 +426,7 @@ class Recorder:
         self._scene: _Scene | None = None
         self._scene_channel: int | None = None
         if foxglove:
-            try:
-                self._scene = _Scene()
-            except ImportError:
-                log.warning("no foxglove-sdk: the recording has no %s channel", SCENE_TOPIC)
+            self._scene = _Scene()
         self._session = session
         self._have_map = False
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
@@ -556,8 +554,6 @@ class RecordingError(ValueError):
 def read_trajectories(path: str | Path) -> tuple[WorldMap | None, list[str], np.ndarray]:
     """The world map (if recorded), the drone ids and their positions (ticks, N, 3) from the
     recorded world states, one row per tick."""
-    from mcap.reader import make_reader
-
     path = Path(path)
     states: dict[int, WorldState] = {}
     world = None

@@ -32,14 +32,7 @@ on. The viewer `run_view` spawns gets ``CI=1`` and no ``FORCE_RERUN_ANALYTICS`` 
 from __future__ import annotations
 
 import logging
-import os
 import queue
-import re
-import shutil
-import socket
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 import uuid
@@ -49,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from bus_schemas import keys
 from bus_schemas.ids import InvalidAgentIdError
@@ -61,28 +55,26 @@ from bus_schemas.messages import (
     WorldState,
     decode,
 )
+from coordinator.palette import (
+    ALERT_PHASES,
+    BOUNDS_COLOUR,
+    COLLIDED_COLOUR,
+    LOST_COLOUR,
+    OBSTACLE_COLOUR,
+    OTHER_COLOUR,
+    PRIOR_COLOURS,
+    prior_kind_of,
+)
+from coordinator.viewer import (
+    DEFAULT_VIEWER_PORT,
+    ViewError,
+    spawn_viewer,
+)
 from runtime.process import WorldMapUnavailableError, fetch_world_map
 
 log = logging.getLogger("coordinator.view")
 
-DEFAULT_VIEWER_PORT = 9876
 APPLICATION_ID = "informed-br"
-
-PRIOR_COLOURS: dict[str, tuple[int, int, int]] = {
-    "informed": (46, 204, 113),
-    "uniform": (52, 152, 219),
-    "gaussian": (230, 126, 34),
-}
-OTHER_COLOUR = (160, 160, 160)
-LOST_COLOUR = (70, 70, 70)
-COLLIDED_COLOUR = (231, 76, 60)
-OBSTACLE_COLOUR = (120, 120, 130, 110)
-BOUNDS_COLOUR = (200, 200, 200)
-ALERT_PHASES = ("stopped",)  # a Crazyflie phase that needs the operator's eye: drawn red
-
-
-class ViewError(RuntimeError):
-    """Raised when the view cannot start: no sink, or the viewer does not come up."""
 
 
 @dataclass
@@ -127,11 +119,6 @@ class _Drone:
     finished: bool = False  # its agent left after the episode ended: done, not lost
 
 
-def prior_kind_of(prior_id: str) -> str:
-    """The kind in a prior id (``informed:model=...,sigma=0.5`` -> ``informed``)."""
-    return prior_id.split(":", 1)[0].strip()
-
-
 def drone_colour(d: _Drone) -> tuple[int, ...]:
     """The drone's colour: its prior kind, overridden by lost, collided or an alert phase."""
     if d.alive is False and not d.finished:
@@ -162,80 +149,6 @@ def drone_label(d: _Drone) -> str:
     return " ".join(parts)
 
 
-def viewer_env(base: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment for a rerun viewer or CLI with usage analytics off (see the module doc)."""
-    env = dict(os.environ if base is None else base)
-    env.pop("FORCE_RERUN_ANALYTICS", None)
-    env["CI"] = env.get("CI") or "1"
-    env["RERUN_APP_ONLY"] = "true"  # what rr.spawn sets: skips the first-run opt-in notice
-    return env
-
-
-def rerun_executable() -> str:
-    """The native ``rerun`` binary of the installed rerun-sdk (the ``rerun`` script in the venv's
-    bin only wraps it in a Python process, which a terminate would not pass on), else ``rerun``
-    on PATH."""
-    try:
-        import rerun_cli
-
-        exe = Path(rerun_cli.__file__).parent / "rerun"
-        if exe.is_file():
-            return str(exe)
-    except ImportError:
-        pass
-    found = shutil.which(
-        "rerun", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
-    )
-    if found:
-        return found
-    raise ViewError("no rerun executable: install rerun-sdk (pip install rerun-sdk)")
-
-
-def _port_open(port: int) -> bool:
-    with socket.socket() as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def spawn_viewer(port: int = DEFAULT_VIEWER_PORT, *, timeout_s: float = 15.0) -> str:
-    """Start a rerun viewer on 127.0.0.1:``port`` (or reuse one already listening there) and
-    return its gRPC URL. The viewer runs in its own session: it stays open after the view ends.
-
-    Raises:
-        ViewError: no rerun executable, or the viewer did not listen within ``timeout_s``.
-    """
-    url = f"rerun+http://127.0.0.1:{port}/proxy"
-    if _port_open(port):
-        log.info("a rerun viewer already listens on port %d: using it", port)
-        return url
-    cmd = [rerun_executable(), "--port", str(port), "--bind", "127.0.0.1", "--expect-data-soon"]
-    errors = tempfile.TemporaryFile()  # the viewer's log, for the error message if it fails
-    proc = subprocess.Popen(
-        cmd,
-        env=viewer_env(),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=errors,
-        start_new_session=True,
-    )
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        if _port_open(port):
-            time.sleep(0.5)  # without a display it listens, then fails
-            if proc.poll() is None:
-                return url
-        if proc.poll() is not None:
-            errors.seek(0)
-            text = re.sub(r"\x1b\[[0-9;]*m", "", errors.read()[-4000:].decode(errors="replace"))
-            why = [ln for ln in text.splitlines() if ln.startswith("Error")] or ["no message"]
-            raise ViewError(
-                f"the rerun viewer exited with code {proc.returncode} before listening on port "
-                f"{port} ({why[-1][:300]}); without a display use --save FILE --no-spawn"
-            )
-        time.sleep(0.1)
-    raise ViewError(f"the rerun viewer did not listen on port {port} within {timeout_s:g} s")
-
-
 class _View:
     def __init__(self, session, rec, stats: ViewStats, queue_size: int) -> None:
         self.session = session
@@ -264,7 +177,6 @@ class _View:
         return cb
 
     def on_alive(self, sample) -> None:
-        import zenoh
 
         put = sample.kind == zenoh.SampleKind.PUT
         self.put(("alive", str(sample.key_expr), put, time.time_ns()))

@@ -41,6 +41,7 @@ from rich.table import Table
 from rich.text import Text
 
 from bus_schemas.commands import ESTOP
+from coordinator.ops import collect_status
 
 STALE_PLAN_S = 1.0
 HISTORY = 30  # snapshots kept for the sparklines and "lost for"
@@ -281,8 +282,6 @@ def run_watch(
     On a terminal the table is redrawn in place; otherwise each period prints it again as plain
     text (no escape codes).
     """
-    from coordinator.ops import collect_status
-
     if console is None:
         console = Console() if sys.stdout.isatty() else Console(width=140, color_system=None)
     history: deque[dict[str, Any]] = deque(maxlen=HISTORY)

@@ -9,14 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from coordinator.view import (
-    ViewError,
-    drone_colour,
-    drone_label,
-    rerun_executable,
-    run_view,
-    viewer_env,
-)
+from coordinator.view import ViewError, drone_colour, drone_label, run_view
+from coordinator.viewer import port_open, rerun_executable, viewer_env
 
 
 def rerun_cli(*args):
@@ -140,10 +134,8 @@ def test_spawn_reuses_a_viewer_server_already_on_the_port_and_saves_too(bus, tmp
         stdin=subprocess.DEVNULL,
     )
     try:
-        from coordinator.view import _port_open
-
         t_end = time.monotonic() + 10
-        while not _port_open(port) and time.monotonic() < t_end:
+        while not port_open(port) and time.monotonic() < t_end:
             time.sleep(0.1)
         with bus.client() as session:
             run_view(
@@ -164,7 +156,8 @@ def test_spawn_reuses_a_viewer_server_already_on_the_port_and_saves_too(bus, tmp
 
 
 def test_colours_and_labels_mark_prior_lost_stopped_and_flight_phase():
-    from coordinator.view import COLLIDED_COLOUR, LOST_COLOUR, PRIOR_COLOURS, _Drone
+    from coordinator.palette import COLLIDED_COLOUR, LOST_COLOUR, PRIOR_COLOURS
+    from coordinator.view import _Drone
 
     d = _Drone("cf1", prior_kind="informed", state="planning", alive=True)
     assert drone_colour(d) == PRIOR_COLOURS["informed"] and drone_label(d) == "cf1"
