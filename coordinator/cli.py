@@ -77,8 +77,10 @@ class LaunchConfig:
     plot: Annotated[Path | None, tyro.conf.arg(metavar="PNG")] = None
     """write the trajectories to this PNG"""
     overrides: OverridesArg = dataclasses.field(default_factory=Overrides)
-    progress: bool = dataclasses.field(default_factory=_stderr_is_terminal)
-    """progress bar on stderr (default: when stderr is a terminal)"""
+    progress: Annotated[
+        bool, tyro.conf.arg(help_behavior_hint="(default: when stderr is a terminal)")
+    ] = dataclasses.field(default_factory=_stderr_is_terminal)
+    """progress bar on stderr"""
     lockstep: Annotated[bool, Plain] = False
     """distributed: the world waits for every agent's plan each tick (reproducible)"""
     view: Annotated[bool, Plain] = False

@@ -80,8 +80,10 @@ class ViewArgs:
 
     save: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
     """write the view to this .rrd file"""
-    spawn: bool = dataclasses.field(default_factory=_stdout_is_terminal)
-    """open the rerun viewer (default: when stdout is a terminal)"""
+    spawn: Annotated[
+        bool, tyro.conf.arg(help_behavior_hint="(default: when stdout is a terminal)")
+    ] = dataclasses.field(default_factory=_stdout_is_terminal)
+    """open the rerun viewer"""
     duration_s: Annotated[float | None, tyro.conf.arg(metavar="S")] = None
     """stop after S seconds (default: Ctrl-C)"""
     port: int = DEFAULT_VIEWER_PORT

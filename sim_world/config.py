@@ -16,6 +16,7 @@ from runtime.session import BusFlags, BusFlagsArg
 from scenario.overrides import Overrides, OverridesArg
 
 Plain = tyro.conf.FlagCreatePairsOff  # a boolean is a plain --flag
+_AS_IS = "(default: as the scenario says)"
 
 
 class WorldConfigError(ValueError):
@@ -38,9 +39,9 @@ class WorldConfig:
     start_timeout_s: float = 60.0
     """wait for the agents"""
     overrides: OverridesArg = dataclasses.field(default_factory=Overrides)
-    stop_at_goal: Annotated[bool, Plain] = False
-    """end the episode when every drone is at its goal (default: as the scenario says)"""
-    no_stop_at_goal: Annotated[bool, Plain] = False
+    stop_at_goal: Annotated[bool, Plain, tyro.conf.arg(help_behavior_hint=_AS_IS)] = False
+    """end the episode when every drone is at its goal"""
+    no_stop_at_goal: Annotated[bool, Plain, tyro.conf.arg(help_behavior_hint=_AS_IS)] = False
     """keep the drones flying (holding at their goals) for all T steps"""
     mode: Annotated[Literal["sim", "mocap"], tyro.conf.arg(name="world-mode")] = "sim"
     """sim: simulate the drones; mocap: relay motion-capture poses"""
@@ -52,9 +53,12 @@ class WorldConfig:
     """mocap: Crazyswarm2's motion_capture.yaml (type, hostname; docs/crazyswarm2.md)"""
     tracking_lost_s: float = 0.3
     """mocap: a pose older than this is lost"""
-    state_rate_hz: float | None = None
-    """free clock: publish states this often, whatever the planner's step (default: 100 in mocap
-    mode, where a Crazyflie's estimator wants its pose that often; once a tick in sim mode)"""
+    state_rate_hz: Annotated[
+        float | None,
+        tyro.conf.arg(metavar="HZ", help_behavior_hint="(default: 100 in mocap mode, once a tick)"),
+    ] = None
+    """free clock: publish states this often, whatever the planner's step (a Crazyflie's
+    estimator wants its pose at 100 Hz; in sim mode the drones move only at ticks)"""
     max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
     """mocap: a pose implying a faster drone is dropped as a glitch"""
     max_accel_mps2: float = DEFAULT_MAX_ACCEL_MPS2

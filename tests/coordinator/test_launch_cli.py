@@ -123,9 +123,9 @@ def test_human_summary_and_plot(tmp_path):
             "--lockstep selects the distributed world's clock",
         ),
         (
-                ["launch", "env1", "--in-process", "--order", "random"],
-                "--order must be one of sequential, simultaneous, got 'random'",
-            ),
+            ["launch", "env1", "--in-process", "--order", "random"],
+            "--order must be one of sequential, simultaneous, got 'random'",
+        ),
         (["launch", "env1", "--in-process", "--samples", "many"], "Error parsing --samples"),
     ],
 )
