@@ -31,24 +31,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bus_schemas import keys
+from coordinator.certificates import init_keys
+from runtime.children import child_env, free_endpoint
 from runtime.security import secure_bus
 from runtime.session import BusConfig, open_session, router_config
 
 PING, PONG = keys.plan("cf1"), keys.status("cf2")
 AGENTS = ["cf1", "cf2"]
 SETUPS = ("tcp", "mtls", "mtls+acl")
-
-
-def free_endpoint() -> str:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-def _env() -> dict[str, str]:
-    return {**os.environ, "PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 def client_bus(endpoint: str, secure: bool, keys_dir: str, identity: str) -> BusConfig:
@@ -130,7 +120,7 @@ class Setup:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
-            env=_env(),
+            env=child_env(),
         )
         line = p.stdout.readline()
         if not line.startswith("READY"):
@@ -169,8 +159,6 @@ class Setup:
 
 
 def bench(rounds: int, block: int, warmup: int, size: int) -> dict:
-    from coordinator.certificates import init_keys
-
     with tempfile.TemporaryDirectory() as tmp:
         keys_dir = str(Path(tmp) / "keys")
         init_keys(keys_dir, AGENTS)

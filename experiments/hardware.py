@@ -7,28 +7,24 @@ bus, the world on the free clock (`coordinator.launch.run_distributed`), over th
 
 from __future__ import annotations
 
-import socket
 import sys
 import threading
 
 import numpy as np
 from tqdm import tqdm
 
+from coordinator.launch import DistributedRun, run_distributed
+from coordinator.summary import record_to_result
 from experiments.common import Claim, Result, RunConfig, seeds_of
 from experiments.plots import plot_run
 from experiments.score import fly, reached_steps
 from experiments.stats import Estimate, above, bootstrap, compare
+from runtime.children import free_endpoint
 from scenario.files import Scenario, load_scenario
 from scenario.groundtruth import World, evaluate_trajectory
 
 # The window of swap-gap: the wall at x = 4 and the opening's y and z spans [m].
 WINDOW_X, WINDOW_Y, WINDOW_Z = 4.0, (2.55, 3.45), (1.05, 1.95)
-
-
-def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def fly_distributed(name: str, s: Scenario, seed: int, samples: int | None = None) -> np.ndarray:
@@ -37,11 +33,8 @@ def fly_distributed(name: str, s: Scenario, seed: int, samples: int | None = Non
     Raises:
         RuntimeError: the run lost a part (an agent or the world); the message says which.
     """
-    from coordinator.launch import DistributedRun, run_distributed
-    from coordinator.summary import record_to_result
-
     run = DistributedRun(
-        scenario=s.with_overrides(seed=seed, num_samples=samples), endpoint=_free_endpoint()
+        scenario=s.with_overrides(seed=seed, num_samples=samples), endpoint=free_endpoint()
     )
     record, summary = run_distributed(run, threading.Event())
     if summary["part_lost"] or summary["lost_agents"]:
