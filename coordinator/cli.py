@@ -38,6 +38,7 @@ from coordinator.inprocess import RunInterruptedError, run_in_process
 from coordinator.launch import DistributedRun, LaunchError, run_distributed
 from coordinator.opscli import (
     AGENT_COMMANDS,
+    OpArgs,
     PlotArgs,
     RecordArgs,
     StatusArgs,
@@ -318,7 +319,10 @@ SUBCOMMANDS: dict[str, type] = {
 RUNNERS = {LaunchConfig: launch, BusArgs: run_bus, KeysArgs: run_keys, ScenariosArgs: run_scenarios}
 
 
-def parse_args(argv: Sequence[str] | None = None):
+Args = LaunchConfig | BusArgs | KeysArgs | ScenariosArgs | OpArgs
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Args:
     """The subcommand's arguments (a dataclass of `SUBCOMMANDS`); exits 2 on bad input."""
     return tyro.extras.subcommand_cli_from_dict(
         SUBCOMMANDS,
