@@ -31,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bus_schemas import keys
-from coordinator.keys import init_keys
+from coordinator.certificates import init_keys
 from runtime.children import child_env, free_endpoint
 from runtime.security import secure_bus
 from runtime.session import BusConfig, open_session, router_config

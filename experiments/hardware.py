@@ -13,7 +13,8 @@ import threading
 import numpy as np
 from tqdm import tqdm
 
-from coordinator.launch import DistributedRun, record_to_result, run_distributed
+from coordinator.launch import DistributedRun, run_distributed
+from coordinator.summary import record_to_result
 from experiments.common import Claim, Result, RunConfig, seeds_of
 from experiments.plots import plot_run
 from experiments.score import fly, reached_steps
@@ -33,7 +34,7 @@ def fly_distributed(name: str, s: Scenario, seed: int, samples: int | None = Non
         RuntimeError: the run lost a part (an agent or the world); the message says which.
     """
     run = DistributedRun(
-        scenario_arg=name, scenario=s, endpoint=free_endpoint(), seed=seed, samples=samples
+        scenario=s.with_overrides(seed=seed, num_samples=samples), endpoint=free_endpoint()
     )
     record, summary = run_distributed(run, threading.Event())
     if summary["part_lost"] or summary["lost_agents"]:
