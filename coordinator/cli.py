@@ -38,6 +38,7 @@ from coordinator.inprocess import RunInterruptedError, run_in_process
 from coordinator.launch import DistributedRun, LaunchError, run_distributed
 from coordinator.opscli import (
     AGENT_COMMANDS,
+    ExportArgs,
     OpArgs,
     PlotArgs,
     RecordArgs,
@@ -312,6 +313,7 @@ SUBCOMMANDS: dict[str, type] = {
     "record": RecordArgs,
     "plot": PlotArgs,
     "summary": SummaryArgs,
+    "export": ExportArgs,
     "scenarios": ScenariosArgs,
 }
 """``coordinator``'s subcommands, in the order ``--help`` lists them."""

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import tyro
@@ -25,6 +25,7 @@ from agent.planner.mapview import map_obstacles
 from bus_schemas.commands import BY_KIND, COMMANDS, SET_PRIOR, CommandSpec
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
 from bus_schemas.messages import Command
+from coordinator.export import ExportError, export
 from coordinator.ops import (
     OpError,
     OpInputError,
@@ -127,6 +128,18 @@ class SummaryArgs:
 
 
 @dataclass(frozen=True)
+class ExportArgs:
+    """a recording as tidy CSV tables (pandas) or a ROS 2 bag (ros2 bag, rviz, PlotJuggler)"""
+
+    file: Annotated[Path, Positional, tyro.conf.arg(metavar="FLIGHT.mcap")]
+    """a recording of coordinator record (or launch --record)"""
+    out: Annotated[Path, Positional, tyro.conf.arg(metavar="DIR")]
+    """a new folder to write (never overwritten)"""
+    to: Literal["csv", "rosbag2"] = "csv"
+    """csv: poses, plans, statuses, crazyflies, commands tables; rosbag2: standard ROS 2 types"""
+
+
+@dataclass(frozen=True)
 class AgentCommandArgs:
     """A command to one agent or all; one subclass per operator kind of `bus_schemas.commands`
     (`command_args`), with its value (if any) as a second positional argument."""
@@ -172,7 +185,16 @@ AGENT_COMMANDS: dict[str, type[AgentCommandArgs]] = {
 }
 """``coordinator KIND``'s arguments for every operator kind of the table, in its order."""
 
-OpArgs = StatusArgs | WatchArgs | ViewArgs | RecordArgs | PlotArgs | SummaryArgs | AgentCommandArgs
+OpArgs = (
+    StatusArgs
+    | WatchArgs
+    | ViewArgs
+    | RecordArgs
+    | PlotArgs
+    | SummaryArgs
+    | ExportArgs
+    | AgentCommandArgs
+)
 
 
 def _err(msg: str, code: int) -> int:
@@ -197,6 +219,8 @@ def run_op(args: OpArgs) -> int:
             return _plot(args)
         if isinstance(args, SummaryArgs):
             return _summary(args)
+        if isinstance(args, ExportArgs):
+            return _export(args)
         cmd = None
         if isinstance(args, AgentCommandArgs):
             cmd = build(args)  # bad input is refused before the bus is asked anything
@@ -439,4 +463,17 @@ def _plot(args: PlotArgs) -> int:
         labels=ids,
     )
     print(f"plot written to {out}")
+    return EXIT_OK
+
+
+def _export(args: ExportArgs) -> int:
+    try:
+        done = export(args.file, args.to, args.out)
+    except (RecordingError, ExportError) as e:
+        return _err(str(e), EXIT_USAGE)
+    what = "rows" if args.to == "csv" else "messages"
+    counts = ", ".join(f"{name} {n}" for name, n in done.counts.items())
+    print(f"{args.to} written to {done.path} ({what}: {counts})")
+    for topic, n in sorted(done.skipped.items()):
+        print(f"  skipped {n} message(s) on {topic} that did not decode", file=sys.stderr)
     return EXIT_OK

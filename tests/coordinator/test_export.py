@@ -3,6 +3,7 @@ MCAP it came from (a short real run: the world and two agents as processes, the 
 the real rosbags reader)."""
 
 import csv
+import subprocess
 import time
 
 import numpy as np
@@ -12,6 +13,7 @@ from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, Plan, WorldMap, WorldState, decode
 from coordinator.export import ExportError, export_csv, export_rosbag2
 from coordinator.record import Recorder, RecordingError
+from tests.support.clis import console
 
 
 def read_raw(path):
@@ -98,7 +100,14 @@ def test_the_bag_holds_poses_paths_and_obstacles_in_standard_types(recording, tm
     world = decode(raw[keys.WORLD_MAP][0].data, WorldMap, key="k")
     states = [decode(m.data, WorldState, key="k") for m in raw[keys.WORLD_STATE][:-1]]
     out = tmp_path / "bag"
-    result = export_rosbag2(recording, out)
+    cli = subprocess.run(
+        [*console("coordinator", "coordinator.cli"), "export", str(recording), "--to", "rosbag2",
+         str(out)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert cli.returncode == 0, cli.stderr
+    assert f"rosbag2 written to {out}" in cli.stdout
+    assert f"skipped 1 message(s) on {keys.WORLD_STATE}" in cli.stderr
     store = get_typestore(Stores.ROS2_HUMBLE)
     with Reader(out) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
@@ -112,7 +121,8 @@ def test_the_bag_holds_poses_paths_and_obstacles_in_standard_types(recording, tm
         got: dict[str, list] = {}
         for conn, t_ns, data in reader.messages():
             got.setdefault(conn.topic, []).append((t_ns, store.deserialize_cdr(data, conn.msgtype)))
-    assert {k: len(v) for k, v in got.items()} == result.counts
+    counts = {k: len(v) for k, v in got.items()}
+    assert f"/ibr/cf1/pose {counts['/ibr/cf1/pose']}" in cli.stdout
     assert len(got["/ibr/cf1/pose"]) == len(states)
     t_ns, pose = got["/ibr/cf2/pose"][-1]
     want = next(d for d in states[-1].drones if d.id == "cf2").position
@@ -153,3 +163,14 @@ def test_an_export_never_overwrites_and_names_a_bad_recording(tmp_path):
     assert (busy / "keep.txt").read_text() == "mine"
     with pytest.raises(ExportError, match="does not exist"):
         export_csv(junk, tmp_path / "no" / "such")
+
+
+def test_the_export_command_refuses_a_bad_recording_with_exit_2(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00" * 64)
+    out = subprocess.run(
+        [*console("coordinator", "coordinator.cli"), "export", str(junk), str(tmp_path / "t")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 2 and "not an MCAP recording" in out.stderr
+    assert not (tmp_path / "t").exists()
