@@ -107,6 +107,9 @@ def _agent_row(
         "id": a,
         "alive": alive,
         "state": "lost" if not alive else (st.state if st else "unknown"),
+        "at_goal": None
+        if state is None
+        else next((d.reached for d in state.drones if d.id == a), None),
     }
     if st is None:
         return row
@@ -166,11 +169,19 @@ def _world_row(world: WorldMap | None, state: WorldState | None) -> dict[str, An
     }
 
 
-def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
+def collect_status(
+    session,
+    *,
+    wait_s: float = 1.2,
+    known_map: WorldMap | None = None,
+    known_state: WorldState | None = None,
+) -> dict[str, Any]:
     """One snapshot of the team: the world's tick, clock and mode, and a row per agent.
 
     Agents are those of the world map, those holding a liveliness token, and those whose status
-    arrived; an agent of the map without a token is ``lost``.
+    arrived; an agent of the map without a token is ``lost``. ``known_map`` and ``known_state``
+    stand in for the world's map and state when none is heard (a caller that followed the
+    run: after the world ended, its last state still says who reached the goal).
     """
     heard = _Heard()
     # Undeclared below: `watch` calls this every period on one session.
@@ -179,7 +190,7 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
         session.declare_subscriber(keys.DEPLOY_STATUS, heard.on_deploy),
         session.declare_subscriber(keys.WORLD_STATE, heard.on_state),
     ]
-    world = _world_map(session, 0.5)
+    world = _world_map(session, 0.5) or known_map
     alive = _alive_ids(session, 0.5)
     bridge = any(r.ok is not None for r in session.liveliness().get(keys.DEPLOY_ALIVE, timeout=0.3))
     t_end = time.monotonic() + wait_s
@@ -189,6 +200,7 @@ def collect_status(session, *, wait_s: float = 1.2) -> dict[str, Any]:
         s.undeclare()
     with heard.lock:
         statuses, state, deploy = dict(heard.statuses), heard.state, heard.deploy
+    state = state or known_state
     flight = {d.id: d for d in deploy.drones} if deploy is not None else {}
     ids = [a.id for a in world.agents] if world else []
     ids += sorted((alive | set(statuses)) - set(ids))
@@ -256,7 +268,7 @@ def format_status(snap: dict[str, Any]) -> str:
         return none if v is None else format(v, fmt)
 
     for r in snap["agents"]:
-        if "beta" not in r:
+        if r.get("beta") is None:  # no status heard yet
             lines.append(f"{r['id']:<8} {r['state']:<9}")
             continue
         model = (r["model_sha256"] or "-")[:8]

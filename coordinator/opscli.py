@@ -30,13 +30,12 @@ from coordinator.ops import (
     OpError,
     OpInputError,
     build_command,
-    collect_status,
     format_status,
-    send_command,
     set_prior_command,
 )
 from coordinator.record import Recorder, RecordingError, read_trajectories
 from coordinator.summary import format_summary, record_to_result, summarize
+from coordinator.team import CommandRefusedError, Team
 from coordinator.view import DEFAULT_VIEWER_PORT, ViewError, run_view
 from coordinator.watch import run_watch
 from ibr_limits import LimitError, check_beta, check_point
@@ -225,18 +224,18 @@ def run_op(args: OpArgs) -> int:
         if isinstance(args, AgentCommandArgs):
             cmd = build(args)  # bad input is refused before the bus is asked anything
         bus = args.bus.to_bus(identity="coordinator")
-        with _session(bus) as session:
+        with Team(_session(bus), bus) as team:  # the API's session: one implementation
             if isinstance(args, StatusArgs):
-                return _status(session, bus, args)
+                return _status(team, args)
             if isinstance(args, WatchArgs):
                 with stop_on_signals() as stop:
-                    return run_watch(session, args.period_s, stop)
+                    return run_watch(team.session, args.period_s, stop)
             if isinstance(args, ViewArgs):
-                return _view(session, args)
+                return _view(team.session, args)
             if isinstance(args, RecordArgs):
-                return _record(session, args)
+                return _record(team.session, args)
             assert cmd is not None and isinstance(args, AgentCommandArgs)
-            return _send(session, cmd, args)
+            return _send(team, cmd, args)
     except OpInputError as e:
         return _err(str(e), EXIT_USAGE)
     except OpError as e:
@@ -245,13 +244,8 @@ def run_op(args: OpArgs) -> int:
         return _err(str(e), EXIT_USAGE)
 
 
-def _status(session, bus: BusConfig, args: StatusArgs) -> int:
-    snap = collect_status(session)
-    snap["bus"] = {
-        "secured": bus.secured,
-        "identity": bus.identity,
-        "endpoints": list(bus.connect or bus.listen),
-    }
+def _status(team: Team, args: StatusArgs) -> int:
+    snap = team.status().to_json()
     if snap["world"] is None and not snap["agents"]:
         return _err("no world and no agents on the bus", EXIT_FAILED)
     print(json.dumps(snap) if args.json else format_status(snap))
@@ -320,8 +314,13 @@ def build(args: AgentCommandArgs) -> Command:
     return build_command(spec.kind, target)
 
 
-def _send(session, cmd: Command, args: AgentCommandArgs) -> int:
-    acks = send_command(session, cmd, timeout_s=args.timeout_s)
+def _send(team: Team, cmd: Command, args: AgentCommandArgs) -> int:
+    try:
+        acks = team.send(cmd, timeout_s=args.timeout_s)
+    except CommandRefusedError as e:
+        if not e.acks:
+            raise OpError(str(e)) from None
+        acks = e.acks
     failed = False
     for ack in sorted(acks, key=lambda a: a.agent_id):
         mark = "ok" if ack.ok else "REFUSED"
