@@ -56,6 +56,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agent.inbox import Inbox, plan_qos
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, Array, Plan, SchemaError, decode, encode
 from runtime.session import BusConfig, open_session, router_config
@@ -96,8 +97,6 @@ def publisher(endpoint: str, mode: str, count: int, period_s: float) -> None:
             )
         )
     )
-    from agent.node import plan_qos
-
     with open_session(BusConfig(connect=(endpoint,))) as s:
         pub = s.declare_publisher(_pair_key(mode), **plan_qos(False))  # as agents publish
         time.sleep(1.0)  # let the subscriber's declaration arrive
@@ -137,13 +136,12 @@ def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
     checked on the subscription's thread; *raw* the bytes' stamp on arrival."""
     import logging
 
-    from agent.node import _Inbox
     from runtime.process import BadMessages, guarded
 
     log = logging.getLogger("bench")
     lat: list[float] = []
     done, stop = threading.Event(), threading.Event()
-    inbox = _Inbox("bench", H, BadMessages(log))
+    inbox = Inbox("bench", H, BadMessages(log))
 
     def on_sample(sample) -> None:
         data = sample.payload.to_bytes()
@@ -209,8 +207,6 @@ def receive_publisher(endpoint: str, qos: str, pattern: str) -> None:
     """Child process: publish plans from 20 senders in 9 cells at `RECEIVE_RATE` until killed,
     as agents publish them in the free clock (``qos`` "agent", `plan_qos`) or batched by Zenoh
     ("batched"); all 20 at once every 50 ms (``pattern`` "burst") or one at a time ("spread")."""
-    from agent.node import plan_qos
-
     opts = {**plan_qos(False), **({"express": False} if qos == "batched" else {})}
     spread = pattern == "spread"
     rng = np.random.default_rng(0)
@@ -246,12 +242,11 @@ def receiver(endpoint: str, mode: str, seconds: float) -> None:
     settle) and print ``<plans> <CPU seconds of this process>``."""
     import logging
 
-    from agent.node import _Inbox
     from runtime.process import BadMessages, guarded
 
     log = logging.getLogger("bench")
     got = [0]
-    inbox = _Inbox("bench", H, BadMessages(log), rounds=mode == "on-arrival")
+    inbox = Inbox("bench", H, BadMessages(log), rounds=mode == "on-arrival")
     stop = threading.Event()
 
     def on_plan(sample) -> None:
@@ -469,11 +464,9 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
                         [
                             sys.executable,
                             "-m",
-                            "agent.node",
+                            "agent.cli",
                             "--id",
                             f"cf{i + 1}",
-                            "--scenario",
-                            str(scen),
                             "--max-rate-hz",
                             str(rate_cap_hz),
                             *bus,

@@ -78,7 +78,7 @@ def run(
     def start(args: list[str], log: str) -> subprocess.Popen:
         with open(logs / log, "w") as err:  # the child keeps its own descriptor
             return subprocess.Popen(
-                [sys.executable, "-m", *args, "--scenario", str(scenario), "--connect", ep],
+                [sys.executable, "-m", *args, "--connect", ep],
                 env=env,
                 cwd=code,  # `-m` looks here first: the code under test, not this checkout
                 stderr=err,
@@ -89,8 +89,10 @@ def run(
     with open_session(router_config(ep)) as router:
         router.declare_subscriber(keys.ALL_STATUS, statuses.on_sample)
         try:
-            procs.append(start(["sim_world.process"], "world.log"))
-            procs += [start(["agent.node", "--id", a, *agent_args], f"{a}.log") for a in ids]
+            procs.append(start(["sim_world.process", "--scenario", str(scenario)], "world.log"))
+            # Agents take the world's map (a revision before agent/cli.py ran agent/node.py).
+            agent = "agent.cli" if (code / "agent" / "cli.py").exists() else "agent.node"
+            procs += [start([agent, "--id", a, *agent_args], f"{a}.log") for a in ids]
             deadline = time.monotonic() + 120 + 5 * n
             while True:  # until every agent plans
                 if statuses.all_plan(n):

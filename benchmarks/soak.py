@@ -80,7 +80,7 @@ def soak(scenario: str, minutes: float, period_s: float = 10.0) -> dict:
         }
         for a in s.ids:
             procs[a] = subprocess.Popen(
-                [sys.executable, "-m", "agent.node", "--id", a, *bus],
+                [sys.executable, "-m", "agent.cli", "--id", a, *bus],
                 stdout=subprocess.DEVNULL,
                 stderr=open(Path(tmp) / f"{a}.log", "w"),
                 env=env,

@@ -170,7 +170,7 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
     for a in run.scenario.ids:
         cmds[a] = [
             *py,
-            "agent.node",
+            "agent.cli",
             "--id",
             a,
             "--scenario",

@@ -40,7 +40,7 @@ def imported_by(module: str) -> set[str]:
         # The planning core knows no bus, no scenario file, no simulator.
         ("agent.planner", {"zenoh", "scenario", "sim_world", "coordinator", "deploy", "mcap"}),
         # The onboard agent process needs neither the scenario files nor the simulator.
-        ("agent.node", {"scenario", "sim_world", "coordinator", "deploy", "experiments", "torch"}),
+        ("agent.cli", {"scenario", "sim_world", "coordinator", "deploy", "experiments", "torch"}),
         # Flight code knows nothing simulated and does not plan.
         ("deploy.cli", {"scenario", "sim_world", "sim_crazyflie", "experiments", "numba"}),
         # The world process does not plan.

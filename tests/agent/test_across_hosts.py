@@ -99,7 +99,7 @@ def test_agents_in_separate_network_namespaces_fly_through_a_router(two_hosts, t
                             ns,
                             sys.executable,
                             "-m",
-                            "agent.node",
+                            "agent.cli",
                             "--id",
                             agent,
                             "--scenario",
@@ -220,7 +220,7 @@ def test_a_cut_host_is_lost_within_the_lease_heals_and_a_restarted_agent_rejoins
         )
 
     def agent(name, ns, ip):
-        mod = [sys.executable, "-m", "agent.node", "--id", name, "--scenario", "swap-gap"]
+        mod = [sys.executable, "-m", "agent.cli", "--id", name, "--scenario", "swap-gap"]
         start(name, ns, *mod, "--exit-when-done", "--connect", f"tcp/{ip}:{port}")
 
     def seen_by(peer, agent, alive):

@@ -99,7 +99,7 @@ def test_passage_ends_without_collision_with_one_agent_on_a_laggy_link(bus):
             bus.agent(a, "passage", "--exit-when-done")
         log = open(bus.tmp / "cf3.log", "w")
         bus.procs["cf3"] = subprocess.Popen(
-            [sys.executable, "-m", "agent.node", "--id", "cf3", "--exit-when-done",
+            [sys.executable, "-m", "agent.cli", "--id", "cf3", "--exit-when-done",
              "--connect", f"tcp/127.0.0.1:{relay.port}"],
             stdout=log, stderr=subprocess.STDOUT, env=child_env(),
         )  # fmt: skip

@@ -7,7 +7,9 @@ import sys
 import time
 
 import msgspec
+import pytest
 
+from agent.cli import NodeConfig
 from bus_schemas import keys
 from bus_schemas.messages import encode
 from tests.support.bus import child_env
@@ -62,10 +64,15 @@ def test_garbage_on_every_key_is_counted_and_never_stops_the_agents(bus):
         assert time.monotonic() - t0 < 1.0
 
 
+def _flat(text: str) -> str:
+    """``text`` on one line: a message boxed and wrapped to the terminal, read as written."""
+    return " ".join(text.replace("│", " ").split())
+
+
 def test_agent_cli_refuses_bad_input_clearly(bus):
     def run(*args, timeout=30):
         return subprocess.run(
-            [sys.executable, "-m", "agent.node", *args, *bus.bus_args()],
+            [sys.executable, "-m", "agent.cli", *args, *bus.bus_args()],
             capture_output=True,
             text=True,
             timeout=timeout,
@@ -74,11 +81,11 @@ def test_agent_cli_refuses_bad_input_clearly(bus):
 
     # Refused before the bus is asked anything:
     out = run("--id", "cf1", "--prior", "levy")
-    assert out.returncode == 2 and "--prior: prior spec 'levy': unknown kind" in out.stderr
+    assert out.returncode == 2 and "--prior: prior spec 'levy': unknown kind" in _flat(out.stderr)
     out = run("--id", "cf/1")
-    assert out.returncode == 2 and "agent id 'cf/1' is invalid" in out.stderr
+    assert out.returncode == 2 and "agent id 'cf/1' is invalid" in _flat(out.stderr)
     out = run("--id", "cf1", "--samples", "0")
-    assert out.returncode == 2 and "--samples must be in 1..1000000, got 0" in out.stderr
+    assert out.returncode == 2 and "--samples must be in 1..1000000, got 0" in _flat(out.stderr)
     t0 = time.monotonic()
     out = run("--id", "cf1", "--map-timeout-s", "1")
     assert (
@@ -112,15 +119,16 @@ def test_a_plan_with_another_agents_id_on_my_key_is_refused(bus):
     assert msgspec.msgpack.decode(encode(spoof))["agent_id"] == "cf2"
 
 
-def test_scenario_names_a_file_by_the_name_it_declares(tmp_path):
-    from agent.node import scenario_name
-
-    assert scenario_name("swap-gap") == "swap-gap"
-    f = tmp_path / "bench5.toml"
-    f.write_text('name = "bench"\n[world]\n')
-    assert scenario_name(str(f)) == "bench", "the declared name, not the file's stem"
-    (tmp_path / "anon.toml").write_text("[world]\n")
-    assert scenario_name(str(tmp_path / "anon.toml")) == "anon"
-    (tmp_path / "broken.toml").write_text("name = \n")
-    assert scenario_name(str(tmp_path / "broken.toml")) == "broken"
-    assert scenario_name(str(tmp_path / "missing.toml")) == "missing"
+def test_scenario_is_a_name_the_world_map_must_match_never_a_file():
+    # Agents read no scenario file: the launcher passes the resolved scenario's name.
+    with pytest.raises(
+        ValueError, match=r"--scenario scenarios/bench\.toml: expected a scenario's name"
+    ):
+        NodeConfig(id="cf1", scenario="scenarios/bench.toml")
+    assert NodeConfig(id="cf1", scenario="swap-gap").scenario == "swap-gap"
+    out = subprocess.run(
+        [sys.executable, "-m", "agent.cli", "--id", "cf1", "--scenario", "swap-gap.toml"],
+        capture_output=True, text=True, timeout=60, env=child_env(),
+    )  # fmt: skip
+    assert out.returncode == 2
+    assert "--scenario swap-gap.toml: expected a scenario's name" in _flat(out.stderr)

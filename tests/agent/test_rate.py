@@ -8,7 +8,8 @@ import random
 import time
 from types import SimpleNamespace
 
-from agent.node import PlanningRate, PublicationBudget, _Inbox
+from agent.inbox import Inbox
+from agent.pacing import PlanningRate, PublicationBudget, host_cpu_s
 from bus_schemas import keys
 from bus_schemas.messages import encode
 from runtime.process import BadMessages
@@ -144,7 +145,7 @@ def _sample(plan):
 
 
 def test_queueing_delay_is_measured_above_the_quickest_plan_so_a_clock_offset_is_not_congestion():
-    inbox = _Inbox("cf2", 20, BadMessages(logging.getLogger("test")))
+    inbox = Inbox("cf2", 20, BadMessages(logging.getLogger("test")))
     offset_ns = 400_000_000  # the peer's clock runs 400 ms behind ours
     for seq in range(20):
         inbox.on_plan(_sample(valid_plan(seq=seq, stamp_ns=time.time_ns() - offset_ns)))
@@ -162,8 +163,8 @@ def test_queueing_delay_is_measured_above_the_quickest_plan_so_a_clock_offset_is
 def test_the_inbox_keeps_rounds_only_in_lockstep_and_only_for_the_last_ticks():
     """A free-clock agent updates many times a tick and never asks for rounds: keeping every
     plan by (tick, round) grew without bound (about a hundred plans a second at 50 agents)."""
-    free = _Inbox("cf2", 20, BadMessages(logging.getLogger("test")))
-    lockstep = _Inbox("cf2", 20, BadMessages(logging.getLogger("test")), rounds=True)
+    free = Inbox("cf2", 20, BadMessages(logging.getLogger("test")))
+    lockstep = Inbox("cf2", 20, BadMessages(logging.getLogger("test")), rounds=True)
     for tick in range(200):
         for r in range(4):
             for inbox in (free, lockstep):
@@ -181,7 +182,7 @@ def test_free_clock_plans_are_filed_by_the_planner_all_checked_and_timed_at_thei
     is checked and a bad one counted, even one a good plan overtook, and the latency is the
     arrival's, not the filing's."""
     bad = BadMessages(logging.getLogger("test"))
-    inbox = _Inbox("cf2", 20, bad)
+    inbox = Inbox("cf2", 20, bad)
     garbage = garbage_payloads()
     for k, payload in enumerate(garbage):
         inbox.on_plan(_sample(valid_plan(seq=2 * k)))
@@ -203,7 +204,7 @@ def test_free_clock_plans_past_the_pending_bound_are_counted_not_dropped_silentl
     """The planner files the pending plans each time round its loop; if it could not for
     long (a warm-up on a cold cache), the oldest go unread, and each is counted."""
     bad = BadMessages(logging.getLogger("test"))
-    inbox = _Inbox("cf2", 20, bad)
+    inbox = Inbox("cf2", 20, bad)
     inbox.PENDING = 8
     inbox.pending = type(inbox.pending)(maxlen=8)
     for seq in range(11):
@@ -271,8 +272,6 @@ def test_a_step_up_waits_until_the_host_could_afford_every_process_taking_it():
 
 
 def test_the_host_reading_is_the_machine_s_idle_and_total_cpu_seconds():
-    from agent.node import host_cpu_s
-
     idle0, total0, own0 = host_cpu_s()
     t = time.process_time()
     while time.process_time() - t < 0.2:  # busy: this process's CPU grows

@@ -52,7 +52,7 @@ def test_only_the_coordinators_certificate_commands_the_team(tmp_path):
         sec = ["--connect", tls, "--keys", str(keys)]
         start("world", "sim_world.process", "--scenario", "swap-gap", "--steps", "100000", *sec)
         for a in ("cf1", "cf2"):
-            start(a, "agent.node", "--id", a, "--max-rate-hz", "10", *sec)
+            start(a, "agent.cli", "--id", a, "--max-rate-hz", "10", *sec)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             st = coordinator("status", "--json", *sec)

@@ -103,7 +103,7 @@ def test_a_run_by_hand_survives_its_router_killed_and_restarted(tmp_path):
             "--steps", "150", *bus_args,
         )  # fmt: skip
         agents = [
-            start(a, "agent.node", "--id", a, "--exit-when-done", *bus_args) for a in ("cf1", "cf2")
+            start(a, "agent.cli", "--id", a, "--exit-when-done", *bus_args) for a in ("cf1", "cf2")
         ]
         procs += [world, *agents]
         time.sleep(6.0)  # flying

@@ -76,7 +76,7 @@ class Bus:
         )
 
     def agent(self, agent_id, scenario, *args):
-        return self.start(agent_id, "agent.node", "--id", agent_id, "--scenario", scenario, *args)
+        return self.start(agent_id, "agent.cli", "--id", agent_id, "--scenario", scenario, *args)
 
     def wait_status(self, pred, timeout=60.0):
         t_end = time.monotonic() + timeout
