@@ -24,6 +24,9 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import onnx
+import onnxruntime as ort
+from onnx import numpy_helper
 
 from agent.planner.exploration import next_sigma
 from agent.planner.mlp_rollout import MLPPolicy, MLPWeights, mlp_policy_actions
@@ -77,8 +80,6 @@ class PolicyModel:
 
 def _extract_mlp(model) -> MLPWeights | None:
     """Weights of a Gemm-act-Gemm-act-Gemm[-Clip] graph, or None for any other graph."""
-    from onnx import numpy_helper
-
     g = model.graph
     init = {t.name: numpy_helper.to_array(t) for t in g.initializer}
     consts = {}
@@ -142,9 +143,6 @@ def load_policy_model(path: str | Path) -> PolicyModel:
         PriorLoadError: unreadable, not ONNX, wrong input/output, non-finite output, or metadata
             that contradicts the layout; the message names the file.
     """
-    import onnx
-    import onnxruntime as ort
-
     path = Path(path)
     try:
         data = path.read_bytes()
@@ -161,45 +159,14 @@ def load_policy_model(path: str | Path) -> PolicyModel:
         raise PriorLoadError(
             f"{path}: not a valid ONNX model ({type(e).__name__}: {e})"[:500]
         ) from None
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
-    opts.inter_op_num_threads = 1
-    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    opts.log_severity_level = 3
-    try:
-        sess = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
-    except Exception as e:  # onnxruntime's own exception types are not a public hierarchy
-        raise PriorLoadError(f"{path}: onnxruntime cannot load it ({e})"[:500]) from None
-    ins, outs = sess.get_inputs(), sess.get_outputs()
-    if len(ins) != 1 or len(outs) != 1:
-        raise PriorLoadError(
-            f"{path}: has {len(ins)} inputs and {len(outs)} outputs, expected 1 and 1"
-        )
-
-    def check(kind: str, arg, size: int) -> None:
-        shape = list(arg.shape)
-        if len(shape) != 2 or shape[1] != size or arg.type != "tensor(float)":
-            raise PriorLoadError(
-                f"{path}: {kind} '{arg.name}' is {arg.type} of shape {shape}, expected "
-                f"tensor(float) of shape [batch, {size}]"
-            )
-
-    check("input", ins[0], OBS_DIM)
-    check("output", outs[0], ACT_DIM)
-    meta = dict(sess.get_modelmeta().custom_metadata_map)
-    if "obs_layout" in meta and meta["obs_layout"] != OBS_LAYOUT:
-        raise PriorLoadError(
-            f"{path}: obs_layout is {meta['obs_layout']!r}, expected {OBS_LAYOUT!r}"
-        )
-    if meta.get("obs_units", "m") != "m":
-        raise PriorLoadError(f"{path}: obs_units is {meta['obs_units']!r}, expected 'm'")
+    sess, meta = _checked_session(path, data)
     pm = PolicyModel(
         path=path,
         sha256=hashlib.sha256(data).hexdigest(),
         metadata=meta,
         mlp=_extract_mlp(model),
         _session=sess,
-        _input=ins[0].name,
+        _input=sess.get_inputs()[0].name,
     )
     probe = _probe_observations()
     try:
@@ -220,6 +187,46 @@ def load_policy_model(path: str | Path) -> PolicyModel:
             f"{len(probe)} probe observations"
         )
     return pm
+
+
+def _checked_session(path: Path, data: bytes) -> tuple[ort.InferenceSession, dict[str, str]]:
+    """An onnxruntime session of the model ``data`` (read from ``path``) on one thread, and the
+    model's metadata; its one input, its one output and its metadata checked against the layout
+    the planner feeds.
+
+    Raises:
+        PriorLoadError: onnxruntime cannot load it, or its input, output or metadata do not
+            fit `agent.priors.layout`.
+    """
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.log_severity_level = 3
+    try:
+        sess = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
+    except Exception as e:  # onnxruntime's own exception types are not a public hierarchy
+        raise PriorLoadError(f"{path}: onnxruntime cannot load it ({e})"[:500]) from None
+    ins, outs = sess.get_inputs(), sess.get_outputs()
+    if len(ins) != 1 or len(outs) != 1:
+        raise PriorLoadError(
+            f"{path}: has {len(ins)} inputs and {len(outs)} outputs, expected 1 and 1"
+        )
+    for kind, arg, size in (("input", ins[0], OBS_DIM), ("output", outs[0], ACT_DIM)):
+        shape = list(arg.shape)
+        if len(shape) != 2 or shape[1] != size or arg.type != "tensor(float)":
+            raise PriorLoadError(
+                f"{path}: {kind} '{arg.name}' is {arg.type} of shape {shape}, expected "
+                f"tensor(float) of shape [batch, {size}]"
+            )
+    meta = dict(sess.get_modelmeta().custom_metadata_map)
+    if "obs_layout" in meta and meta["obs_layout"] != OBS_LAYOUT:
+        raise PriorLoadError(
+            f"{path}: obs_layout is {meta['obs_layout']!r}, expected {OBS_LAYOUT!r}"
+        )
+    if meta.get("obs_units", "m") != "m":
+        raise PriorLoadError(f"{path}: obs_units is {meta['obs_units']!r}, expected 'm'")
+    return sess, meta
 
 
 class InformedPrior(Prior):

@@ -54,7 +54,9 @@ SIGMA_AUTO_START_MPS = 0.5  # where sigma=auto starts: the paper's hand-tuned sp
 
 
 def _informed(model: str | None, sigma: float | str) -> Prior:
-    from agent.priors.informed import InformedPrior  # loads onnxruntime only when asked for
+    # Lazy for start-up time, as matplotlib: onnx and onnxruntime take over a second to import,
+    # and the world, the coordinator and an agent flying an uninformed prior never need them.
+    from agent.priors.informed import InformedPrior
 
     if sigma == AUTO:
         return InformedPrior(model=model, sigma_mps=SIGMA_AUTO_START_MPS, adaptive=True)

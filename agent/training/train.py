@@ -12,46 +12,59 @@ generator (PyTorch, NumPy, the environments) is seeded from ``--seed``.
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import tyro
+from tqdm import tqdm
 
 from agent.training.env import EnvConfig, GoalReachEnv
+
+if TYPE_CHECKING:  # the annotations only: stable-baselines3 is the train extra
+    from stable_baselines3 import PPO
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Options of `train-prior`; each docstring line below is its --help text.
-
-    Attributes:
-        seed: seed of every generator in training.
-        steps: total environment steps of PPO.
-        out: where to write the ONNX model.
-        n_envs: parallel environments (in one process).
-        n_steps: rollout length per environment between updates.
-        batch_size: PPO minibatch size.
-        learning_rate: Adam step size.
-        hidden: width of each of the two hidden layers (tanh).
-        progress: show a progress bar.
-    """
+    """Options of `train-prior`; each field's docstring is its --help text."""
 
     seed: int = 0
+    """seed of every generator in training"""
     steps: int = 300_000
+    """total environment steps of PPO"""
     out: Path = Path("informed.onnx")
+    """where to write the ONNX model"""
     n_envs: int = 8
+    """parallel environments (in one process)"""
     n_steps: int = 256
+    """rollout length per environment between updates"""
     batch_size: int = 256
+    """PPO minibatch size"""
     learning_rate: float = 3e-4
+    """Adam step size"""
     hidden: int = 32
-    progress: bool = True
+    """width of each of the two hidden layers (tanh)"""
+    progress: Annotated[bool, tyro.conf.arg(help_behavior_hint="(default: shown)")] = True
+    """the progress bar on stderr; this flag hides it"""
+
+    def __post_init__(self) -> None:
+        """Refuses sizes that PPO cannot run with, naming the flags.
+
+        Raises:
+            ValueError: a negative seed, or a size or step that is not positive.
+        """
+        if self.seed < 0 or self.steps < 1 or self.n_envs < 1 or self.hidden < 1:
+            raise ValueError("--seed must be >= 0 and --steps, --n-envs, --hidden >= 1")
+        if self.n_steps < 1 or self.batch_size < 1 or not self.learning_rate > 0:
+            raise ValueError("--n-steps and --batch-size must be >= 1 and --learning-rate > 0")
 
 
-def train(cfg: TrainConfig):
+def train(cfg: TrainConfig) -> PPO:
     """Train and return the stable-baselines3 PPO model (not yet exported)."""
-    import torch
+    import torch  # the train extra, as stable-baselines3
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.utils import set_random_seed
@@ -85,8 +98,7 @@ def train(cfg: TrainConfig):
 
 
 def _progress_callback(total: int):
-    from stable_baselines3.common.callbacks import BaseCallback
-    from tqdm import tqdm
+    from stable_baselines3.common.callbacks import BaseCallback  # the train extra
 
     class Progress(BaseCallback):
         def _on_training_start(self) -> None:
@@ -102,9 +114,13 @@ def _progress_callback(total: int):
     return Progress()
 
 
-def export_trained(model, cfg: TrainConfig) -> Path:
+def export_trained(model: PPO, cfg: TrainConfig) -> Path:
     """Export the trained actor to ``cfg.out`` with the standard metadata."""
-    from agent.training.export import export_onnx, flight_actor, standard_metadata
+    from agent.training.export import (  # imports torch: the train extra
+        export_onnx,
+        flight_actor,
+        standard_metadata,
+    )
 
     env_cfg = EnvConfig.from_train_scenario()
     a = env_cfg.limits.speed_max_mps
@@ -121,32 +137,16 @@ def export_trained(model, cfg: TrainConfig) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `train-prior` console script."""
-    p = argparse.ArgumentParser(
+    """Entry point of the `train-prior` console script: exit 2 on a bad flag or without the
+    train extra."""
+    cfg = tyro.cli(
+        TrainConfig,
+        args=argv,
         prog="train-prior",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        config=(tyro.conf.FlagCreatePairsOff,),
     )
-    d = TrainConfig()
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of every generator in training")
-    p.add_argument("--steps", type=int, default=d.steps, help="total environment steps of PPO")
-    p.add_argument("--out", type=Path, default=d.out, help="where to write the ONNX model")
-    p.add_argument("--n-envs", type=int, default=d.n_envs, help="parallel environments")
-    p.add_argument("--hidden", type=int, default=d.hidden, help="width of the two hidden layers")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    args = p.parse_args(argv)
-    if args.seed < 0 or args.steps < 1 or args.n_envs < 1 or args.hidden < 1:
-        p.error("--seed must be >= 0 and --steps, --n-envs, --hidden >= 1")
-    cfg = dataclasses.replace(
-        d,
-        seed=args.seed,
-        steps=args.steps,
-        out=args.out,
-        n_envs=args.n_envs,
-        hidden=args.hidden,
-        progress=not args.no_progress,
-    )
-    try:
+    try:  # the train extra, said once here rather than as a traceback later
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError as e:
