@@ -441,8 +441,9 @@ class AgentNode:
                 stop.wait(0.1)
                 continue
             x = self._follow(st, st_pos)
-            if self._mode != "planning":
-                self._hold(stop, st.tick, x, self._mode)
+            mode = self._mode  # read once: a command may change it meanwhile
+            if mode != "planning":
+                self._hold(stop, st.tick, x, mode)
             elif lockstep:
                 self._lockstep_tick(stop, st.tick, x, st_pos)
             else:
