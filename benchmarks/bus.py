@@ -58,7 +58,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from team import Statuses, Team, crossing_file  # this folder
 
-from agent.node import _Inbox, plan_qos
+from agent.inbox import Inbox, plan_qos
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, Array, Plan, SchemaError, decode, encode
 from runtime.children import child_env, free_endpoint
@@ -131,7 +131,7 @@ def measure_latency(endpoint: str, mode: str, count: int) -> np.ndarray:
     log = logging.getLogger("bench")
     lat: list[float] = []
     done, stop = threading.Event(), threading.Event()
-    inbox = _Inbox("bench", H, BadMessages(log))
+    inbox = Inbox("bench", H, BadMessages(log))
 
     def on_sample(sample) -> None:
         data = sample.payload.to_bytes()
@@ -232,7 +232,7 @@ def receiver(endpoint: str, mode: str, seconds: float) -> None:
     settle) and print ``<plans> <CPU seconds of this process>``."""
     log = logging.getLogger("bench")
     got = [0]
-    inbox = _Inbox("bench", H, BadMessages(log), rounds=mode == "on-arrival")
+    inbox = Inbox("bench", H, BadMessages(log), rounds=mode == "on-arrival")
     stop = threading.Event()
 
     def on_plan(sample) -> None:
@@ -377,7 +377,7 @@ def run_system(n: int, seconds: float, tmp: Path, rate_cap_hz: float) -> dict:
     logs = tmp / f"logs-{n}-{rate_cap_hz:g}"
     logs.mkdir()
     ids = [f"cf{i + 1}" for i in range(n)]
-    agent_args = ["--scenario", str(scen), "--max-rate-hz", str(rate_cap_hz)]
+    agent_args = ["--max-rate-hz", str(rate_cap_hz)]
     with Team(scen, ids, logs, agent_args=agent_args) as team:
         team.wait_planning(120 + 5 * n)  # the count of those that report is checked below
         start = team.statuses.snapshot()

@@ -94,7 +94,6 @@ def run(
 ) -> list[dict]:
     """One run of the world and the agents ``ids`` (with ``agent_args``) from the code in
     ``code``; its windows."""
-    agent_args = ["--scenario", str(scenario), *agent_args]
     with Team(scenario, ids, logs, agent_args=agent_args, code=code) as team:
         why = team.wait_planning(120 + 5 * len(ids))
         if why:

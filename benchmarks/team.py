@@ -79,7 +79,7 @@ def crossing_file(path: Path, n: int) -> Path:
 
 class Team:
     """The world (``python -m sim_world.process --scenario SCENARIO *world_args``) and the agents
-    ``ids`` (``python -m agent.node --id ID *agent_args``), clients of a router this process
+    ``ids`` (``python -m agent.cli --id ID *agent_args``), clients of a router this process
     opens on a free loopback endpoint; a context manager that stops them all (SIGTERM, then
     SIGKILL after 10 s) and closes the router.
 
@@ -110,8 +110,11 @@ class Team:
             self._start(
                 "world", ["sim_world.process", "--scenario", self.scenario, *self.world_args]
             )
+            # An older checkout (--against REV) may predate agent/cli.py, the agent's entry.
+            root = self.code or Path(__file__).resolve().parents[1]
+            agent = "agent.cli" if (root / "agent" / "cli.py").exists() else "agent.node"
             for a in self.ids:
-                self._start(a, ["agent.node", "--id", a, *self.agent_args])
+                self._start(a, [agent, "--id", a, *self.agent_args])
         except BaseException:
             self.__exit__()
             raise

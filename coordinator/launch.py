@@ -132,7 +132,7 @@ def child_commands(run: DistributedRun, tmpdir: Path) -> dict[str, list[str]]:
         *bus("world"),
     ]
     for a in s.ids:
-        cmds[a] = [*py, "agent.node", "--id", a, "--scenario", s.name, "--exit-when-done", *bus(a)]
+        cmds[a] = [*py, "agent.cli", "--id", a, "--scenario", s.name, "--exit-when-done", *bus(a)]
     if run.sitl:
         flight = str(tmpdir / "flight.json")
         cmds["deploy"] = [

@@ -253,6 +253,7 @@ def loaded_by(module: str) -> set[str]:
         ("agent.planner", {"zenoh", "mcap"}),
         # The onboard agent process loads no trainer.
         ("agent.node", {"torch", "scenario"}),
+        ("agent.cli", {"torch", "scenario"}),
         # Flight code compiles nothing.
         ("deploy.cli", {"numba", "torch"}),
         # The world process trains nothing.
