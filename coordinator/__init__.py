@@ -24,7 +24,7 @@ __all__ = list(API)
 
 def __getattr__(name: str) -> Any:
     if name in API:
-        from coordinator import team  # the launcher and the planner load with it
+        from coordinator import records, team  # the launcher and the planner load with them
 
-        return getattr(team, name)
+        return getattr(records, name, None) or getattr(team, name)
     raise AttributeError(f"module 'coordinator' has no attribute {name!r}")

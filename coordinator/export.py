@@ -35,7 +35,7 @@ import csv
 import json
 import logging
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -234,103 +234,57 @@ def _xyz(v: Any) -> list[Any]:
     return ["", "", ""] if v is None else [float(v[0]), float(v[1]), float(v[2])]
 
 
+def _pose_rows(msg: WorldState) -> Iterator[list[Any]]:
+    for d in msg.drones:
+        yield [msg.tick, d.id, *_xyz(d.position), *_xyz(d.velocity), d.collided, d.reached,
+               d.alive, d.tracked]  # fmt: skip
+
+
+def _plan_rows(msg: Plan) -> Iterator[list[Any]]:
+    pos, act = _plan_arrays(msg)
+    for k in range(pos.shape[0]):
+        yield [msg.agent_id, msg.seq, msg.tick, msg.ibr_round, msg.beta, msg.prior_id, msg.ess,
+               msg.kl_bits, k, round((k + 1) * msg.dt_s, 9), *pos[k].tolist(),
+               *act[k].tolist()]  # fmt: skip
+
+
+def _status_rows(msg: AgentStatus) -> Iterator[list[Any]]:
+    yield [msg.agent_id, msg.seq, msg.state, msg.tick, msg.beta, msg.prior_id, msg.prior_kind,
+           msg.kl_budget_bits, msg.kl_bits, msg.ess, msg.plan_seq, msg.plan_rate_hz,
+           msg.plan_rate_cap_hz, msg.peer_plans_received, msg.peer_plans_per_s, *_xyz(msg.goal),
+           *_xyz(msg.position), json.dumps(list(msg.peers_alive)),
+           json.dumps(dict(msg.bad_messages))]  # fmt: skip
+
+
+def _crazyflie_rows(msg: DeployStatus) -> Iterator[list[Any]]:
+    for d in msg.drones:
+        yield [d.id, d.phase, d.action, d.reason, d.battery_v, d.link_rssi, d.supervisor,
+               d.rejected_poses]  # fmt: skip
+
+
+def _command_rows(msg: Command) -> Iterator[list[Any]]:
+    yield [msg.cmd_id, msg.kind, msg.target, msg.prior, msg.beta, msg.budget_bits,
+           *_xyz(msg.goal)]  # fmt: skip
+
+
+_ROWS: dict[type, tuple[str, Callable[[Any], Iterator[list[Any]]]]] = {
+    WorldState: ("poses", _pose_rows),
+    Plan: ("plans", _plan_rows),
+    AgentStatus: ("statuses", _status_rows),
+    DeployStatus: ("crazyflies", _crazyflie_rows),
+    Command: ("commands", _command_rows),
+}
+"""Each message type's table and its rows (after the time columns)."""
+
+
 def _rows(m: _Message, t_s: float) -> Iterator[tuple[str, list[Any]]]:
     """The (table, row) pairs one message gives."""
+    table, rows = _ROWS.get(type(m.msg), (None, None))
+    if rows is None:
+        return
     head = [round(t_s, 6), m.log_time_ns]
-    msg = m.msg
-    if isinstance(msg, WorldState):
-        for d in msg.drones:
-            yield (
-                "poses",
-                [
-                    *head,
-                    msg.tick,
-                    d.id,
-                    *_xyz(d.position),
-                    *_xyz(d.velocity),
-                    d.collided,
-                    d.reached,
-                    d.alive,
-                    d.tracked,
-                ],
-            )
-    elif isinstance(msg, Plan):
-        pos, act = _plan_arrays(msg)
-        for k in range(pos.shape[0]):
-            yield (
-                "plans",
-                [
-                    *head,
-                    msg.agent_id,
-                    msg.seq,
-                    msg.tick,
-                    msg.ibr_round,
-                    msg.beta,
-                    msg.prior_id,
-                    msg.ess,
-                    msg.kl_bits,
-                    k,
-                    round((k + 1) * msg.dt_s, 9),
-                    *pos[k].tolist(),
-                    *act[k].tolist(),
-                ],
-            )
-    elif isinstance(msg, AgentStatus):
-        yield (
-            "statuses",
-            [
-                *head,
-                msg.agent_id,
-                msg.seq,
-                msg.state,
-                msg.tick,
-                msg.beta,
-                msg.prior_id,
-                msg.prior_kind,
-                msg.kl_budget_bits,
-                msg.kl_bits,
-                msg.ess,
-                msg.plan_seq,
-                msg.plan_rate_hz,
-                msg.plan_rate_cap_hz,
-                msg.peer_plans_received,
-                msg.peer_plans_per_s,
-                *_xyz(msg.goal),
-                *_xyz(msg.position),
-                json.dumps(list(msg.peers_alive)),
-                json.dumps(dict(msg.bad_messages)),
-            ],
-        )
-    elif isinstance(msg, DeployStatus):
-        for d in msg.drones:
-            yield (
-                "crazyflies",
-                [
-                    *head,
-                    d.id,
-                    d.phase,
-                    d.action,
-                    d.reason,
-                    d.battery_v,
-                    d.link_rssi,
-                    d.supervisor,
-                    d.rejected_poses,
-                ],
-            )
-    elif isinstance(msg, Command):
-        yield (
-            "commands",
-            [
-                *head,
-                msg.cmd_id,
-                msg.kind,
-                msg.target,
-                msg.prior,
-                msg.beta,
-                msg.budget_bits,
-                *_xyz(msg.goal),
-            ],
-        )
+    for row in rows(m.msg):
+        yield table, [*head, *row]
 
 
 def _fresh_dir(out: Path) -> None:

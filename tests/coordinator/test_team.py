@@ -12,7 +12,7 @@ import pytest
 
 from coordinator import AgentRecord, CommandRefusedError, Team, TeamError, WaitTimeoutError
 from coordinator.ops import collect_status
-from coordinator.team import run_summary
+from coordinator.records import run_summary
 from runtime.children import child_env, free_endpoint
 from scenario.overrides import Overrides
 
