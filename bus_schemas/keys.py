@@ -31,6 +31,7 @@ ALL_AGENT_CMDS = f"{PREFIX}/agent/*/cmd"
 DEPLOY_CMD = f"{PREFIX}/deploy/cmd"
 DEPLOY_STATUS = f"{PREFIX}/deploy/status"
 DEPLOY_ALIVE = f"{PREFIX}/deploy/alive"
+COMMAND_LOG = f"{PREFIX}/coordinator/cmd"  # each command sent, for recordings (no model bytes)
 
 
 def plan(agent_id: str, cell: str | None = None) -> str:

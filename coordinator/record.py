@@ -43,6 +43,7 @@ from bus_schemas import keys
 from bus_schemas.messages import (
     AgentStatus,
     Array,
+    Command,
     DeployStatus,
     Plan,
     SchemaError,
@@ -86,6 +87,8 @@ def json_message_type(key: str) -> type | None:
         return WorldMap
     if key == keys.DEPLOY_STATUS:
         return DeployStatus
+    if key == keys.COMMAND_LOG:
+        return Command
     parts = key.split("/")
     if len(parts) == 4 and parts[0] == keys.PREFIX and parts[1] == "agent":
         return {"plan": Plan, "status": AgentStatus}.get(parts[3])

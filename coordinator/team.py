@@ -28,12 +28,21 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import zenoh
 
 from bus_schemas import keys
 from bus_schemas.commands import BY_KIND, ESTOP, LAND, PAUSE, RESUME, SET_BETA, SET_BUDGET, SET_GOAL
 from bus_schemas.ids import InvalidAgentIdError, validate_agent_id
-from bus_schemas.messages import Command, CommandAck, SchemaError, WorldMap, WorldState, decode
+from bus_schemas.messages import (
+    Command,
+    CommandAck,
+    SchemaError,
+    WorldMap,
+    WorldState,
+    decode,
+    encode,
+)
 from coordinator.launch import DistributedRun, LaunchError, run_distributed
 from coordinator.ops import OpError, build_command, collect_status, send_command, set_prior_command
 from coordinator.records import (
@@ -361,6 +370,9 @@ class Team:
             CommandRefusedError: an answerer refused, or none answered.
             TeamError: the command could not be sent.
         """
+        # A copy for recordings (`coordinator export`'s commands table): a command travels as a
+        # query, which no subscriber sees. Without a model's bytes (its hash names it).
+        self._session.put(keys.COMMAND_LOG, encode(msgspec.structs.replace(cmd, model=None)))
         try:
             wait_s = BY_KIND[cmd.kind].ack_timeout_s if timeout_s is None else timeout_s
             acks = send_command(self._session, cmd, timeout_s=wait_s)

@@ -133,6 +133,7 @@ SERVICE_GRANTS = (
         "ingress",
         (keys.WORLD_CMD, keys.DEPLOY_CMD, keys.ALL_AGENT_CMDS),
     ),
+    Grant(COORDINATOR, "log", ("put",), "ingress", (keys.COMMAND_LOG,)),
     Grant(WORLD, "publish", _PUBLISH, "ingress", (keys.WORLD_STATE,)),
     Grant(WORLD, "serve", _SERVE, "ingress", (keys.WORLD_MAP, keys.WORLD_CMD)),
     Grant(DEPLOY, "publish", _PUBLISH, "ingress", (keys.DEPLOY_STATUS,)),
@@ -171,6 +172,7 @@ def acl_rules(agent_ids: Iterable[str]) -> dict[str, Any]:
       (egress) puts, deletes, tokens, queries, replies, and the declarations of subscribers and
       queryables on ``ibr/**``;
     * ``coordinator``: query ``ibr/world/cmd``, ``ibr/deploy/cmd`` and ``ibr/agent/*/cmd``;
+      put ``ibr/coordinator/cmd`` (each command sent, for recordings);
     * ``world``: put ``ibr/world/state``; serve (queryable and reply) ``ibr/world/map`` and
       ``ibr/world/cmd``;
     * ``deploy``: put ``ibr/deploy/status``; token ``ibr/deploy/alive``; serve ``ibr/deploy/cmd``;

@@ -12,7 +12,10 @@ import pytest
 from bus_schemas import keys
 from bus_schemas.messages import AgentStatus, Plan, WorldMap, WorldState, decode
 from coordinator.export import ExportError, export_csv, export_rosbag2
+from coordinator.ops import build_command
 from coordinator.record import Recorder, RecordingError
+from coordinator.team import Team
+from runtime.session import BusConfig
 from tests.support.clis import console
 
 
@@ -34,6 +37,9 @@ def recording(bus, tmp_path):
         bus.world("swap-gap", "--steps", "30")
         bus.agent("cf1", "swap-gap")
         bus.agent("cf2", "swap-gap")
+        team = Team(session, BusConfig(connect=(bus.endpoint,)))
+        team.wait_until(lambda s: s["cf1"].state == "planning", timeout_s=60, period_s=0.1)
+        team.send(build_command("set-beta", "cf1", beta=0.5))
         assert bus.procs["world"].wait(timeout=60) == 0, bus.logs()
         time.sleep(0.3)
         session.put(keys.WORLD_STATE, b"\x81\xa1vjunk")  # recorded, does not decode
@@ -80,6 +86,9 @@ def test_the_csv_tables_hold_every_message_with_its_time(recording, tmp_path):
     assert got == pytest.approx(last.positions.to_numpy("p", (20, 3)))
     assert [int(r["step"]) for r in steps] == list(range(20))
 
+    (cmd,) = rows(out / "commands.csv")
+    assert (cmd["kind"], cmd["target"], float(cmd["beta"])) == ("set-beta", "cf1", 0.5)
+    assert int(cmd["log_time_ns"]) == raw[keys.COMMAND_LOG][0].log_time
     statuses = rows(out / "statuses.csv")
     n_status = len(raw["ibr/agent/cf1/status"]) + len(raw["ibr/agent/cf2/status"])
     assert len(statuses) == n_status > 0
