@@ -18,9 +18,9 @@ import threading
 import tomllib
 from urllib.parse import urlparse
 
+from sim_crazyflie.config import VehicleConfig
 from sim_crazyflie.mocap import DEFAULT_PORT
 from sim_crazyflie.server import SimFleet, VehicleSpec
-from sim_crazyflie.vehicle import VehicleConfig
 
 
 class FleetFileError(ValueError):

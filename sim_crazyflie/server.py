@@ -24,9 +24,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import IO, Any
 
+from sim_crazyflie.config import VehicleConfig
 from sim_crazyflie.crtp import CrtpEndpoint
 from sim_crazyflie.mocap import SUBSCRIPTION_S, encode_frame, is_subscribe
-from sim_crazyflie.vehicle import Vehicle, VehicleConfig
+from sim_crazyflie.vehicle import Vehicle
 
 LOOPBACK = "127.0.0.1"
 

@@ -5,8 +5,9 @@ declarations): e.g. ``pm.vbat`` is a float log, ``pm.state`` int8, ``radio.rssi`
 ``supervisor.info`` uint16; ``stabilizer.estimator``/``controller`` uint8 params,
 ``kalman.pNAcc_xy`` a persistent float, ``ring.effect`` a persistent uint8.
 
-Log values are read from the vehicle through small getter functions; param values live in
-``Vehicle.params`` (a dict keyed ``"group.name"``).
+Log values are read from the vehicle's modules (``v.supervisor``, ``v.pm``, ``v.estimator``,
+``v.controller``, ``v.body``) through small getter functions, as each firmware module declares
+its own ``LOG_ADD``; param values live in ``Vehicle.params`` (a dict keyed ``"group.name"``).
 
 The TOC CRC is computed the way the firmware computes its own (a CRC-32 chained over every
 entry's type byte and name, group markers included), over this table: it cannot equal a
@@ -127,49 +128,49 @@ def _rad2deg(a: float) -> float:
     return a * 180.0 / math.pi
 
 
-# Getters take the Vehicle. Kept as plain lambdas over its attributes so that sampling a log
-# block costs a few attribute reads.
+# Getters take the Vehicle. Kept as plain lambdas over its modules' attributes so that sampling
+# a log block costs a few attribute reads.
 LOGS: tuple[LogVar, ...] = (
-    LogVar("acc", "x", LOG_FLOAT, lambda v: v.acc_body[0]),
-    LogVar("acc", "y", LOG_FLOAT, lambda v: v.acc_body[1]),
-    LogVar("acc", "z", LOG_FLOAT, lambda v: v.acc_body[2]),
-    LogVar("ctrltarget", "x", LOG_FLOAT, lambda v: v.target[0]),
-    LogVar("ctrltarget", "y", LOG_FLOAT, lambda v: v.target[1]),
-    LogVar("ctrltarget", "z", LOG_FLOAT, lambda v: v.target[2]),
-    LogVar("ctrltarget", "yaw", LOG_FLOAT, lambda v: v.target_yaw),
-    LogVar("kalman", "stateX", LOG_FLOAT, lambda v: v.est_pos[0]),
-    LogVar("kalman", "stateY", LOG_FLOAT, lambda v: v.est_pos[1]),
-    LogVar("kalman", "stateZ", LOG_FLOAT, lambda v: v.est_pos[2]),
-    LogVar("locSrv", "x", LOG_FLOAT, lambda v: v.last_extpos[0]),
-    LogVar("locSrv", "y", LOG_FLOAT, lambda v: v.last_extpos[1]),
-    LogVar("locSrv", "z", LOG_FLOAT, lambda v: v.last_extpos[2]),
-    LogVar("pm", "vbat", LOG_FLOAT, lambda v: v.vbat),
-    LogVar("pm", "vbatMV", LOG_UINT16, lambda v: int(v.vbat * 1000.0)),
-    LogVar("pm", "state", LOG_INT8, lambda v: v.pm_state),
-    LogVar("pm", "batteryLevel", LOG_UINT8, lambda v: v.battery_level),
+    LogVar("acc", "x", LOG_FLOAT, lambda v: v.body.acc_g[0]),
+    LogVar("acc", "y", LOG_FLOAT, lambda v: v.body.acc_g[1]),
+    LogVar("acc", "z", LOG_FLOAT, lambda v: v.body.acc_g[2]),
+    LogVar("ctrltarget", "x", LOG_FLOAT, lambda v: v.controller.target[0]),
+    LogVar("ctrltarget", "y", LOG_FLOAT, lambda v: v.controller.target[1]),
+    LogVar("ctrltarget", "z", LOG_FLOAT, lambda v: v.controller.target[2]),
+    LogVar("ctrltarget", "yaw", LOG_FLOAT, lambda v: v.controller.target_yaw),
+    LogVar("kalman", "stateX", LOG_FLOAT, lambda v: v.estimator.pos[0]),
+    LogVar("kalman", "stateY", LOG_FLOAT, lambda v: v.estimator.pos[1]),
+    LogVar("kalman", "stateZ", LOG_FLOAT, lambda v: v.estimator.pos[2]),
+    LogVar("locSrv", "x", LOG_FLOAT, lambda v: v.estimator.last_extpos[0]),
+    LogVar("locSrv", "y", LOG_FLOAT, lambda v: v.estimator.last_extpos[1]),
+    LogVar("locSrv", "z", LOG_FLOAT, lambda v: v.estimator.last_extpos[2]),
+    LogVar("pm", "vbat", LOG_FLOAT, lambda v: v.pm.vbat),
+    LogVar("pm", "vbatMV", LOG_UINT16, lambda v: int(v.pm.vbat * 1000.0)),
+    LogVar("pm", "state", LOG_INT8, lambda v: v.pm.state),
+    LogVar("pm", "batteryLevel", LOG_UINT8, lambda v: v.pm.battery_level),
     LogVar("radio", "rssi", LOG_UINT8, lambda v: v.rssi),
     LogVar("radio", "isConnected", LOG_UINT8, lambda v: 1),
-    LogVar("stabilizer", "roll", LOG_FLOAT, lambda v: v.roll),
-    LogVar("stabilizer", "pitch", LOG_FLOAT, lambda v: -v.pitch),  # firmware's legacy sign
-    LogVar("stabilizer", "yaw", LOG_FLOAT, lambda v: v.est_yaw),
-    LogVar("stabilizer", "thrust", LOG_FLOAT, lambda v: v.thrust),
-    LogVar("stateEstimate", "x", LOG_FLOAT, lambda v: v.est_pos[0]),
-    LogVar("stateEstimate", "y", LOG_FLOAT, lambda v: v.est_pos[1]),
-    LogVar("stateEstimate", "z", LOG_FLOAT, lambda v: v.est_pos[2]),
-    LogVar("stateEstimate", "vx", LOG_FLOAT, lambda v: v.vel[0]),
-    LogVar("stateEstimate", "vy", LOG_FLOAT, lambda v: v.vel[1]),
-    LogVar("stateEstimate", "vz", LOG_FLOAT, lambda v: v.vel[2]),
-    LogVar("stateEstimate", "roll", LOG_FLOAT, lambda v: v.roll),
-    LogVar("stateEstimate", "pitch", LOG_FLOAT, lambda v: -v.pitch),
-    LogVar("stateEstimate", "yaw", LOG_FLOAT, lambda v: v.est_yaw),
-    LogVar("stateEstimate", "qx", LOG_FLOAT, lambda v: v.quaternion[0]),
-    LogVar("stateEstimate", "qy", LOG_FLOAT, lambda v: v.quaternion[1]),
-    LogVar("stateEstimate", "qz", LOG_FLOAT, lambda v: v.quaternion[2]),
-    LogVar("stateEstimate", "qw", LOG_FLOAT, lambda v: v.quaternion[3]),
-    LogVar("supervisor", "info", LOG_UINT16, lambda v: v.info_bitfield),
-    LogVar("sys", "canfly", LOG_UINT8, lambda v: int(v.can_fly)),
-    LogVar("sys", "isFlying", LOG_UINT8, lambda v: int(v.is_flying)),
-    LogVar("sys", "isTumbled", LOG_UINT8, lambda v: int(v.tumbled)),
+    LogVar("stabilizer", "roll", LOG_FLOAT, lambda v: v.body.roll),
+    LogVar("stabilizer", "pitch", LOG_FLOAT, lambda v: -v.body.pitch),  # firmware's legacy sign
+    LogVar("stabilizer", "yaw", LOG_FLOAT, lambda v: v.estimator.yaw_deg),
+    LogVar("stabilizer", "thrust", LOG_FLOAT, lambda v: v.controller.thrust),
+    LogVar("stateEstimate", "x", LOG_FLOAT, lambda v: v.estimator.pos[0]),
+    LogVar("stateEstimate", "y", LOG_FLOAT, lambda v: v.estimator.pos[1]),
+    LogVar("stateEstimate", "z", LOG_FLOAT, lambda v: v.estimator.pos[2]),
+    LogVar("stateEstimate", "vx", LOG_FLOAT, lambda v: v.body.vel[0]),
+    LogVar("stateEstimate", "vy", LOG_FLOAT, lambda v: v.body.vel[1]),
+    LogVar("stateEstimate", "vz", LOG_FLOAT, lambda v: v.body.vel[2]),
+    LogVar("stateEstimate", "roll", LOG_FLOAT, lambda v: v.body.roll),
+    LogVar("stateEstimate", "pitch", LOG_FLOAT, lambda v: -v.body.pitch),
+    LogVar("stateEstimate", "yaw", LOG_FLOAT, lambda v: v.estimator.yaw_deg),
+    LogVar("stateEstimate", "qx", LOG_FLOAT, lambda v: v.body.quaternion[0]),
+    LogVar("stateEstimate", "qy", LOG_FLOAT, lambda v: v.body.quaternion[1]),
+    LogVar("stateEstimate", "qz", LOG_FLOAT, lambda v: v.body.quaternion[2]),
+    LogVar("stateEstimate", "qw", LOG_FLOAT, lambda v: v.body.quaternion[3]),
+    LogVar("supervisor", "info", LOG_UINT16, lambda v: v.supervisor.info_bitfield),
+    LogVar("sys", "canfly", LOG_UINT8, lambda v: int(v.supervisor.can_fly)),
+    LogVar("sys", "isFlying", LOG_UINT8, lambda v: int(v.supervisor.is_flying)),
+    LogVar("sys", "isTumbled", LOG_UINT8, lambda v: int(v.supervisor.tumbled)),
 )
 
 PARAMS: tuple[ParamVar, ...] = (

@@ -9,7 +9,7 @@ import time
 import pytest
 from cflib.crazyflie.log import LogConfig
 
-from sim_crazyflie.vehicle import LOCKED
+from sim_crazyflie.supervisor_state_machine import LOCKED
 
 REQUIRED_LOGS = {
     "pm.vbat": "float",

@@ -12,7 +12,8 @@ import msgspec
 import pytest
 
 from sim_crazyflie import SitlMocapClient, Vehicle
-from sim_crazyflie.crtp import CrtpEndpoint, packet
+from sim_crazyflie.crtp import CrtpEndpoint
+from sim_crazyflie.crtp_packet import packet
 from sim_crazyflie.mocap import decode_frame, encode_frame
 from sim_crazyflie.tables import LOG_BY_NAME, LOG_TOC_CRC, LOGS, PARAM_BY_NAME, PARAMS
 
@@ -124,7 +125,7 @@ def test_log_block_errors_as_the_firmware():
     (vb,) = struct.unpack_from("<f", data, 5)
     assert 4.0 < vb < 4.3
     assert ask(ep, 5, 1, bytes((5,))) == [packet(5, 1, bytes((5, 0, 0)))]  # reset
-    assert ep.blocks == {}
+    assert ep.log.blocks == {}
 
 
 def test_hlc_supervisor_and_commander_packets():
@@ -165,7 +166,7 @@ def test_hlc_supervisor_and_commander_packets():
     assert v.counters["bad_packets"] == 0
     ask(ep, 6, 1, b"\x04")
     ask(ep, 6, 1, b"\x03")  # the legacy (localization port) emergency stop
-    assert v.counters["estop_watchdog"] == 1 and v.estop_latched and not v.motors_on
+    assert v.counters["estop_watchdog"] == 1 and v.supervisor.estop_latched and not v.motors_on
 
 
 def test_garbage_on_every_port_is_counted_and_harmless(make_fleet, connect):

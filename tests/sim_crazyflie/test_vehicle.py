@@ -7,17 +7,11 @@ import time
 
 import pytest
 
-from sim_crazyflie import planner as pl
-from sim_crazyflie.vehicle import (
-    CRASHED,
-    LANDED,
-    LOCKED,
-    PASSED,
-    READY,
-    Setpoint,
-    Vehicle,
-    VehicleConfig,
-)
+from sim_crazyflie import crtp_commander_high_level as hl
+from sim_crazyflie.config import VehicleConfig
+from sim_crazyflie.setpoint import Setpoint
+from sim_crazyflie.supervisor_state_machine import CRASHED, LANDED, LOCKED, PASSED, READY
+from sim_crazyflie.vehicle import Vehicle
 
 DT = 0.005
 
@@ -61,7 +55,7 @@ def test_boot_auto_arms_like_a_crazyflie_21():
 def test_require_arming_blocks_takeoff_until_armed():
     v = booted(auto_arm=False)
     assert v.sup_state == PASSED and not v.armed and v.info_bitfield & 0x1
-    assert v.hlc_command("takeoff", height=0.5, duration=1.0) == pl.EBUSY
+    assert v.hlc_command("takeoff", height=0.5, duration=1.0) == hl.EBUSY
     run(v, 1.0)
     assert v.pos[2] == 0.0 and not v.motors_on
     assert v.request_arming(True) == (True, True)
@@ -143,9 +137,9 @@ def test_fall_from_height_crashes_and_the_supervisor_sees_it():
     assert crash[0]["t_sim"] - t0 == pytest.approx(math.sqrt(2 * 1.5 / 9.81), abs=0.02)
     assert crash[0]["impact_speed"] == pytest.approx(math.sqrt(2 * 9.81 * 1.5), rel=0.03)
     assert v.pos[2] == 0.0 and v.phase == "crashed"
-    assert v.tumbled and v.info_bitfield & 0x20  # tumbled after lying tilted for 1 s
+    assert v.supervisor.tumbled and v.info_bitfield & 0x20  # tumbled after lying tilted for 1 s
     assert v.sup_state == CRASHED and v.info_bitfield & 0x80
-    assert v.hlc_command("takeoff", height=1.0, duration=1.0) == pl.EBUSY
+    assert v.hlc_command("takeoff", height=1.0, duration=1.0) == hl.EBUSY
     assert v.request_crash_recovery() == (False, False)  # not while it lies on its side
     v.reboot()
     run(v, 0.1)
@@ -238,7 +232,7 @@ def test_emergency_stop_cuts_at_once_and_latches():
     assert v.sup_state == LOCKED
     run(v, 3.0, every=0.03, send=lambda: v.receive_setpoint(Setpoint.position(0, 0, 1, 0)))
     assert not v.motors_on and v.pos[2] == 0.0
-    assert v.hlc_command("takeoff", height=1.0, duration=1.0) == pl.EBUSY
+    assert v.hlc_command("takeoff", height=1.0, duration=1.0) == hl.EBUSY
     v.reboot()
     run(v, 0.1)
     assert v.sup_state == READY
@@ -258,7 +252,7 @@ def test_estop_watchdog_stops_after_its_timeout():
     run(v, 5.0)  # never armed: no watchdog
     assert v.motors_on
     run(v, 1.0, every=0.1, send=v.estop_watchdog)
-    t_last = v.wdog_t
+    t_last = v.supervisor.wdog_t
     run(v, 0.8)  # 0.9 s since the last one
     assert v.motors_on
     run(v, 0.2)
@@ -273,14 +267,14 @@ def test_estop_watchdog_stops_after_its_timeout():
 def test_extpos_feeds_the_estimate_which_drifts_without_it():
     drifting = hovering(1.0, drift_sigma=0.02)
     fused = hovering(1.0, drift_sigma=0.02)
-    e0 = list(drifting.est_err)
+    e0 = list(drifting.estimator.err)
     for _ in range(round(30.0 / DT)):
         drifting.step()
         fused.extpos(*fused.pos)
         fused.step()
-    drift = math.dist(drifting.est_err, e0)
+    drift = math.dist(drifting.estimator.err, e0)
     assert drift > 0.03  # ~0.02 * sqrt(30) per axis
-    assert math.dist(fused.est_err, (0, 0, 0)) < 0.01
+    assert math.dist(fused.estimator.err, (0, 0, 0)) < 0.01
     assert fused.counters["extpos"] == round(30.0 / DT)
     # A biased motion capture moves the estimate, and the drone flies the estimate.
     for _ in range(round(3.0 / DT)):
@@ -302,7 +296,7 @@ def test_battery_drains_faster_with_motors_on_and_runs_out():
     assert 3.9 < idle.vbat < 4.25
     assert flying.vbat < idle.vbat  # sag under load
     run(flying, 10.0)
-    assert flying.soc == 0.0 and events(flying, "battery-low") and flying.pm_state == 3
+    assert flying.soc == 0.0 and events(flying, "battery-low") and flying.pm.state == 3
     assert events(flying, "battery-empty") and not flying.motors_on
     assert flying.pos[2] == 0.0  # it fell
     assert 2.7 < flying.vbat < 3.25
@@ -314,7 +308,7 @@ def test_deterministic_with_a_seed():
         run(v, 0.1)
         v.hlc_command("takeoff", height=1.0, duration=2.0)
         run(v, 3.0)
-        return list(v.pos), list(v.est_err), v.vbat
+        return list(v.pos), list(v.estimator.err), v.vbat
 
     assert fly(3) == fly(3)
     assert fly(3) != fly(4)
