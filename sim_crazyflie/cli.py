@@ -10,17 +10,29 @@ bound the process prints one line ``sim_crazyflie ready: cf1=udp://127.0.0.1:198
 
 from __future__ import annotations
 
-import argparse
 import math
 import signal
 import sys
 import threading
 import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
 from urllib.parse import urlparse
+
+import tyro
 
 from sim_crazyflie.config import VehicleConfig
 from sim_crazyflie.mocap import DEFAULT_PORT
 from sim_crazyflie.server import SimFleet, VehicleSpec
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class VehicleArgError(ValueError):
+    """Raised when a flag's value cannot be simulated (a ``--vehicle`` that is not
+    ``ID=PORT[@X,Y,Z]``, a rate or port out of range); the message says why."""
 
 
 class FleetFileError(ValueError):
@@ -30,31 +42,31 @@ class FleetFileError(ValueError):
 def parse_vehicle(text: str) -> VehicleSpec:
     """Parse ``ID=PORT`` or ``ID=PORT@X,Y,Z`` (position in metres)."""
     if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected ID=PORT[@X,Y,Z], got {text!r}")
+        raise VehicleArgError(f"expected ID=PORT[@X,Y,Z], got {text!r}")
     vid, rest = text.split("=", 1)
     vid = vid.strip()
     if not vid:
-        raise argparse.ArgumentTypeError(f"empty vehicle id in {text!r}")
+        raise VehicleArgError(f"empty vehicle id in {text!r}")
     port_s, _, pos_s = rest.partition("@")
     try:
         port = int(port_s)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"bad port in {text!r}") from None
+        raise VehicleArgError(f"bad port in {text!r}") from None
     if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"port out of range in {text!r}")
+        raise VehicleArgError(f"port out of range in {text!r}")
     pos = (0.0, 0.0, 0.0)
     if pos_s:
         try:
             vals = tuple(float(c) for c in pos_s.split(","))
         except ValueError:
-            raise argparse.ArgumentTypeError(f"bad position in {text!r}") from None
+            raise VehicleArgError(f"bad position in {text!r}") from None
         if len(vals) != 3 or not all(math.isfinite(c) for c in vals):
-            raise argparse.ArgumentTypeError(f"expected X,Y,Z in {text!r}")
+            raise VehicleArgError(f"expected X,Y,Z in {text!r}")
         pos = vals
     return VehicleSpec(vid, port, pos)
 
 
-def load_fleet_file(path: str) -> list[VehicleSpec]:
+def load_fleet_file(path: str | Path) -> list[VehicleSpec]:
     """Read the enabled robots of a TOML fleet file as vehicle specs.
 
     Raises FleetFileError for a robot whose uri is not ``udp://127.0.0.1:PORT`` (or
@@ -97,85 +109,133 @@ def load_fleet_file(path: str) -> list[VehicleSpec]:
     return specs
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command line of ``python -m sim_crazyflie``."""
-    p = argparse.ArgumentParser(
-        prog="python -m sim_crazyflie",
-        description="Simulated Crazyflies that cflib's udp:// driver talks to.",
-    )
-    p.add_argument(
-        "--vehicle",
-        action="append",
-        type=parse_vehicle,
-        default=[],
-        metavar="ID=PORT[@X,Y,Z]",
-        help="a vehicle (repeatable); position in m",
-    )
-    p.add_argument("--fleet", metavar="FILE", help="TOML fleet file ([robots.<id>] tables)")
-    p.add_argument(
-        "--mocap-port",
-        type=int,
-        default=DEFAULT_PORT,
-        help=f"UDP port for mocap subscribers (default {DEFAULT_PORT}; -1: off)",
-    )
-    p.add_argument("--mocap-rate", type=float, default=120.0, help="mocap frames per s")
-    p.add_argument("--events", metavar="FILE", help="append events as JSON lines to FILE")
-    p.add_argument("--rate", type=float, default=200.0, help="step rate [Hz], 100..500")
-    p.add_argument("--seed", type=int, default=0, help="random seed (estimate drift, trim)")
-    p.add_argument("--max-speed", type=float, default=None, help="speed limit xy [m/s]")
-    p.add_argument("--max-speed-z", type=float, default=None, help="speed limit z [m/s]")
-    p.add_argument("--max-accel", type=float, default=None, help="accel limit xy [m/s^2]")
-    p.add_argument(
-        "--battery-drain-scale",
-        type=float,
-        default=1.0,
-        help="battery drains this many times faster than a real one",
-    )
-    p.add_argument(
-        "--require-arming",
-        action="store_true",
-        help="no auto-arming (CONFIG_MOTORS_REQUIRE_ARMING, e.g. CF2.1 Brushless)",
-    )
-    return p
+@dataclass(frozen=True)
+class CrazyfliesConfig:
+    """Simulated Crazyflies that cflib's udp:// driver talks to."""
+
+    vehicle: Annotated[
+        tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="ID=PORT[@X,Y,Z]")
+    ] = ()
+    """a vehicle; its position in m (default 0,0,0)"""
+    fleet: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """TOML fleet file ([robots.<id>] tables)"""
+    mocap_port: int = DEFAULT_PORT
+    """UDP port for mocap subscribers (-1: off)"""
+    mocap_rate_hz: Annotated[float, tyro.conf.arg(name="mocap-rate")] = 120.0
+    """mocap frames per s"""
+    events: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """append events as JSON lines to FILE"""
+    rate_hz: Annotated[float, tyro.conf.arg(name="rate")] = 200.0
+    """step rate [Hz], 100..500"""
+    seed: int = 0
+    """random seed (estimate drift, trim)"""
+    max_speed_mps: Annotated[
+        float | None,
+        tyro.conf.arg(
+            name="max-speed",
+            metavar="FLOAT",
+            help_behavior_hint="(default: 1.0, a Crazyflie 2.1's)",
+        ),
+    ] = None
+    """speed limit xy [m/s]"""
+    max_speed_z_mps: Annotated[
+        float | None,
+        tyro.conf.arg(
+            name="max-speed-z",
+            metavar="FLOAT",
+            help_behavior_hint="(default: 1.0, a Crazyflie 2.1's)",
+        ),
+    ] = None
+    """speed limit z [m/s]"""
+    max_accel_mps2: Annotated[
+        float | None,
+        tyro.conf.arg(
+            name="max-accel",
+            metavar="FLOAT",
+            help_behavior_hint="(default: 3.5, a Crazyflie 2.1's)",
+        ),
+    ] = None
+    """accel limit xy [m/s^2]"""
+    battery_drain_scale: float = 1.0
+    """battery drains this many times faster than a real one"""
+    require_arming: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False
+    """no auto-arming (CONFIG_MOTORS_REQUIRE_ARMING, e.g. CF2.1 Brushless)"""
+
+    def check(self) -> None:
+        """Raises `VehicleArgError` naming the flag for a value out of range (the simulator's
+        step rate, a UDP port)."""
+        if not 100.0 <= self.rate_hz <= 500.0:
+            raise VehicleArgError(f"--rate must be within 100..500, got {self.rate_hz}")
+        if not -1 <= self.mocap_port <= 65535:
+            raise VehicleArgError(f"--mocap-port must be within -1..65535, got {self.mocap_port}")
+
+    def vehicle_specs(self) -> list[VehicleSpec]:
+        """The vehicles of ``--vehicle`` then of ``--fleet``, checked.
+
+        Raises:
+            VehicleArgError: a ``--vehicle`` that is not ID=PORT[@X,Y,Z].
+            FleetFileError: a ``--fleet`` file that cannot be simulated.
+        """
+        specs = []
+        for text in self.vehicle:
+            try:
+                specs.append(parse_vehicle(text))
+            except VehicleArgError as e:
+                raise VehicleArgError(f"--vehicle: {e}") from None
+        if self.fleet is not None:
+            specs += load_fleet_file(self.fleet)
+        return specs
+
+    def vehicle_config(self) -> VehicleConfig:
+        """The `VehicleConfig` every vehicle gets: the defaults, changed by the flags given."""
+        cfg = VehicleConfig(
+            battery_drain_scale=self.battery_drain_scale, auto_arm=not self.require_arming
+        )
+        if self.max_speed_mps is not None:
+            cfg.max_speed_xy = self.max_speed_mps
+        if self.max_speed_z_mps is not None:
+            cfg.max_speed_z = self.max_speed_z_mps
+        if self.max_accel_mps2 is not None:
+            cfg.max_accel_xy = self.max_accel_mps2
+        return cfg
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: Sequence[str] | None = None) -> CrazyfliesConfig:
+    """The command line of ``python -m sim_crazyflie``, generated from `CrazyfliesConfig`
+    (exits 2 on bad input)."""
+    return tyro.cli(
+        CrazyfliesConfig, args=argv, prog="python -m sim_crazyflie", description=__doc__
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
     """Run the simulator until SIGINT/SIGTERM; returns the exit status (0 on a clean stop,
     2 on bad arguments or a port already in use)."""
-    args = build_parser().parse_args(argv)
-    specs: list[VehicleSpec] = list(args.vehicle)
-    if args.fleet:
-        try:
-            specs += load_fleet_file(args.fleet)
-        except FleetFileError as e:
-            print(f"sim_crazyflie: {e}", file=sys.stderr)
-            return 2
+    args = parse_args(argv)
+    try:
+        args.check()
+        specs = args.vehicle_specs()
+    except (VehicleArgError, FleetFileError) as e:
+        print(f"sim_crazyflie: {e}", file=sys.stderr)
+        return EXIT_USAGE
     if not specs:
         print("sim_crazyflie: no vehicles (use --vehicle or --fleet)", file=sys.stderr)
-        return 2
-    cfg = VehicleConfig(
-        battery_drain_scale=args.battery_drain_scale, auto_arm=not args.require_arming
-    )
-    if args.max_speed is not None:
-        cfg.max_speed_xy = args.max_speed
-    if args.max_speed_z is not None:
-        cfg.max_speed_z = args.max_speed_z
-    if args.max_accel is not None:
-        cfg.max_accel_xy = args.max_accel
+        return EXIT_USAGE
+    cfg = args.vehicle_config()
     try:
         fleet = SimFleet(
             specs,
-            rate_hz=args.rate,
+            rate_hz=args.rate_hz,
             seed=args.seed,
             config=cfg,
             mocap_port=None if args.mocap_port < 0 else args.mocap_port,
-            mocap_rate_hz=args.mocap_rate,
-            events_path=args.events,
+            mocap_rate_hz=args.mocap_rate_hz,
+            events_path=None if args.events is None else str(args.events),
         )
         fleet.start()
     except (OSError, ValueError) as e:
         print(f"sim_crazyflie: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -192,9 +252,9 @@ def main(argv: list[str] | None = None) -> int:
                     "sim_crazyflie: the simulator thread died:\n" + "\n".join(fleet.errors),
                     file=sys.stderr,
                 )
-                return 1
+                return EXIT_FAILED
     finally:
         fleet.stop()
         for s, h in old.items():
             signal.signal(s, h)
-    return 0
+    return EXIT_OK

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from sim_crazyflie import SitlMocapClient
-from sim_crazyflie.cli import FleetFileError, load_fleet_file, main, parse_vehicle
+from sim_crazyflie.cli import FleetFileError, VehicleArgError, load_fleet_file, main, parse_vehicle
 from tests.support.ports import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -25,7 +25,7 @@ def test_parse_vehicle():
     assert (s.id, s.port, s.initial_position) == ("cf7", 19857, (1.5, -2.0, 0.0))
     assert parse_vehicle("a=1").initial_position == (0.0, 0.0, 0.0)
     for bad in ("cf1", "=5", "cf1=x", "cf1=70000", "cf1=5@1,2", "cf1=5@1,2,nan"):
-        with pytest.raises(Exception):  # noqa: B017 - argparse.ArgumentTypeError
+        with pytest.raises(VehicleArgError):
             parse_vehicle(bad)
 
 
@@ -70,6 +70,36 @@ def test_main_refuses_bad_setups(tmp_path, capsys):
         taken.bind(("127.0.0.1", port))
         assert main(["--vehicle", f"cf1={port}", "--mocap-port", "-1"]) == 2
     assert "sim_crazyflie:" in capsys.readouterr().err
+    # A bad value exits 2 with a message naming the flag.
+    assert main(["--vehicle", "cf1=5@1,2"]) == 2
+    assert "--vehicle: expected X,Y,Z in 'cf1=5@1,2'" in capsys.readouterr().err
+    assert main(["--vehicle=cf1=0", "--rate", "50"]) == 2
+    assert "--rate must be within 100..500, got 50.0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["--rate", "fast"])
+    assert exc.value.code == 2 and "--rate" in capsys.readouterr().err
+
+
+def test_help_lists_every_flag(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for flag in (
+        "--vehicle ID=PORT[@X,Y,Z]",
+        "--fleet FILE",
+        "--mocap-port",
+        "--mocap-rate",
+        "--events FILE",
+        "--rate",
+        "--seed",
+        "--max-speed ",
+        "--max-speed-z",
+        "--max-accel",
+        "--battery-drain-scale",
+        "--require-arming",
+    ):
+        assert flag in out
 
 
 def _start(args: list[str]) -> tuple[subprocess.Popen, str]:
