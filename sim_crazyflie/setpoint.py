@@ -62,6 +62,7 @@ class Setpoint:
         self.ff = False
 
     def copy(self) -> Setpoint:
+        """A field-by-field copy (the supervisor overrides a copy, never the commander's)."""
         c = Setpoint.__new__(Setpoint)
         for k in Setpoint.__slots__:
             setattr(c, k, getattr(self, k))
@@ -178,5 +179,7 @@ class Setpoint:
         return s
 
 
+# Every axis disabled, thrust zero: the controller stops the motors (commander.c nullSetpoint).
 NULL_SETPOINT = Setpoint("null")
+# The same from the idle high-level commander (its own kind, for the counters and the events).
 HLC_NULL_SETPOINT = Setpoint("hlc-null")

@@ -199,20 +199,30 @@ class Supervisor:
         self.can_fly = st in CAN_FLY_STATES
         self.is_flying = st in (FLYING, LEVEL_OUT)
         hlc = self.hlc
-        bits = (  # bit: meaning, as updateLogData sets them
-            st == PASSED,  # 0: can be armed
-            self.armed,  # 1: is armed
-            self.cfg.auto_arm,  # 2: auto-arm
-            self.can_fly,  # 3: can fly
-            self.is_flying,  # 4: is flying
-            tumbled,  # 5: is tumbled
-            st == LOCKED,  # 6: is locked
-            self.crashed,  # 7: is crashed
-            hlc.state & hl.FLYING and hlc.state != hl.DISABLED,  # 8: HL control active
-            hlc.is_finished(t),  # 9: HL trajectory finished
-            hlc.state == hl.DISABLED,  # 10: HL control disabled
-        )
-        self.info_bitfield = sum(1 << i for i, on in enumerate(bits) if on)
+        bits = 0
+        if st == PASSED:  # can be armed
+            bits |= 0x0001
+        if self.armed:
+            bits |= 0x0002
+        if self.cfg.auto_arm:
+            bits |= 0x0004
+        if self.can_fly:
+            bits |= 0x0008
+        if self.is_flying:
+            bits |= 0x0010
+        if tumbled:
+            bits |= 0x0020
+        if st == LOCKED:
+            bits |= 0x0040
+        if self.crashed:
+            bits |= 0x0080
+        if hlc.state & hl.FLYING and hlc.state != hl.DISABLED:  # high-level control active
+            bits |= 0x0100
+        if hlc.is_finished(t):  # its trajectory finished
+            bits |= 0x0200
+        if hlc.state == hl.DISABLED:  # it gives no setpoints
+            bits |= 0x0400
+        self.info_bitfield = bits
 
     # --- the stabilizer loop's other hooks ---------------------------------------------------
     def override_setpoint(self, sp: Setpoint) -> Setpoint:

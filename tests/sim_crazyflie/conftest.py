@@ -33,7 +33,7 @@ def make_fleet():
 
 @pytest.fixture(scope="session")
 def cflib_drivers():
-    import cflib.crtp
+    import cflib.crtp  # the deploy extra: the socket-free tests run without it
 
     cflib.crtp.init_drivers()
 
@@ -42,7 +42,7 @@ def cflib_drivers():
 def connect(cflib_drivers):
     """``connect(uri)`` -> an open, fully connected (params read) SyncCrazyflie; closed at
     teardown. Fails instead of hanging if the link does not open within 10 s."""
-    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie import Crazyflie  # the deploy extra, as above
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
     opened = []

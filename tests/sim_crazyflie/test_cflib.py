@@ -8,6 +8,7 @@ import time
 
 import pytest
 from cflib.crazyflie.log import LogConfig
+from cflib.utils.power_switch import PowerSwitch
 
 from sim_crazyflie.supervisor_state_machine import LOCKED
 
@@ -196,8 +197,6 @@ def test_supervisor_emergency_stop_cuts_within_milliseconds(make_fleet, connect)
     assert cf.supervisor.is_locked
     # Only a reboot clears it: cflib's PowerSwitch works over udp:// as over the radio.
     # (The drone fell from 0.5 m and lies on its side: someone sets it upright first.)
-    from cflib.utils.power_switch import PowerSwitch
-
     assert fleet.snapshot("cf1")["phase"] == "crashed"
     fleet.call(fleet.vehicle("cf1").pick_up)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -66,7 +67,7 @@ def test_fleet_file(tmp_path):
 def test_main_refuses_bad_setups(tmp_path, capsys):
     assert main([]) == 2
     port = free_udp_port()
-    with __import__("socket").socket(2, 2) as taken:  # AF_INET, SOCK_DGRAM
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
         taken.bind(("127.0.0.1", port))
         assert main(["--vehicle", f"cf1={port}", "--mocap-port", "-1"]) == 2
     assert "sim_crazyflie:" in capsys.readouterr().err
