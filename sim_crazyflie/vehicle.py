@@ -8,21 +8,16 @@ degrees (low-level setpoint yaw, attitude logs) or radians (high-level commander
 The modules are named after their counterparts in crazyflie-firmware, where their behaviour
 was read:
 
-======================================  ======================================================
-module                                  firmware
-======================================  ======================================================
-`sim_crazyflie.commander`               ``src/modules/src/commander.c`` (setpoint priorities)
-`sim_crazyflie.crtp_commander_high_level`  ``crtp_commander_high_level.c`` + ``planner.c``
-`sim_crazyflie.pptraj`                  ``pptraj.c`` (the 7th-order segments)
-`sim_crazyflie.supervisor`              ``supervisor.c`` (arming, watchdogs, e-stop, tumble)
-`sim_crazyflie.supervisor_state_machine`  ``supervisor_state_machine.c``
-`sim_crazyflie.estimator`               ``estimator/estimator.c``, ``estimator_kalman.c``
-`sim_crazyflie.controller`              ``controller/controller_pid.c``,
-                                        ``position_controller_pid.c``
-`sim_crazyflie.pm`                      ``src/hal/src/pm_stm32f4.c`` (battery)
-`sim_crazyflie.setpoint`                ``src/modules/interface/stabilizer_types.h``
-`sim_crazyflie.physics`                 none: the simulated body, gravity and the floor
-======================================  ======================================================
+* `sim_crazyflie.commander`: ``src/modules/src/commander.c`` (setpoint priorities);
+* `sim_crazyflie.crtp_commander_high_level`: ``crtp_commander_high_level.c`` with the states
+  of ``planner.c``; its segments `sim_crazyflie.pptraj`: ``pptraj.c``;
+* `sim_crazyflie.supervisor`: ``supervisor.c`` (arming, watchdogs, e-stop, tumble check); its
+  transitions `sim_crazyflie.supervisor_state_machine`: ``supervisor_state_machine.c``;
+* `sim_crazyflie.estimator`: ``estimator/estimator.c`` and ``estimator_kalman.c``;
+* `sim_crazyflie.controller`: ``controller/controller_pid.c``, ``position_controller_pid.c``;
+* `sim_crazyflie.pm`: ``src/hal/src/pm_stm32f4.c`` (the battery);
+* `sim_crazyflie.setpoint`: ``src/modules/interface/stabilizer_types.h`` (``setpoint_t``);
+* `sim_crazyflie.physics`: no counterpart: the simulated body, gravity, drag and the floor.
 
 This module is the rest: the boot (every firmware module starts afresh, the body and the cell
 keep their state), the parameter table (``param_logic.c`` holds it in the firmware; here
@@ -408,7 +403,8 @@ class Vehicle:
         can_fly = sup.state in CAN_FLY_STATES
         self.hlc.block(not can_fly)
         if can_fly:
-            hl_sp = self.hlc.get_setpoint(t, self.est_pos, self.vel, math.radians(self.est_yaw))
+            est = self.estimator
+            hl_sp = self.hlc.get_setpoint(t, est.pos, self.body.vel, math.radians(est.yaw_deg))
             if hl_sp is not None:
                 self.commander.set_setpoint(hl_sp, PRIO_HIGHLEVEL, t)
         sup.update(t)
