@@ -263,3 +263,50 @@ def loaded_by(module: str) -> set[str]:
 def test_what_loads_at_start_up(module, never):
     loaded = loaded_by(module)
     assert not (loaded & never), f"{module} loads {sorted(loaded & never)}"
+
+
+# Libraries a module may import inside a function: the optional extras (pyproject's extras), so
+# that a missing one fails where it is needed, with a message naming the extra.
+LAZY_EXTRAS = {
+    "cflib", "motioncapture", "yaml", "rerun", "rerun_cli", "torch", "stable_baselines3",
+    "gymnasium", "pytorch_mppi", "rosbags",
+}  # fmt: skip
+# Modules of ours loaded lazily for start-up time, each where most runs never need it.
+LAZY_OURS = {
+    ("coordinator.cli", "coordinator.plot"),  # matplotlib, only for commands that draw
+    ("coordinator.opscli", "coordinator.plot"),
+    ("agent.priors.spec", "agent.priors.informed"),  # onnx, only for an informed prior
+    ("agent.training.train", "agent.training.export"),  # torch: the train extra
+    ("coordinator", "coordinator.records"),  # the API's launcher, behind `from coordinator`
+    ("coordinator", "coordinator.team"),
+}
+
+
+def local_imports(module: str) -> set[str]:
+    """What ``module`` imports inside its functions (``if TYPE_CHECKING:`` left out)."""
+    known = modules()
+    out: set[str] = set()
+    for fn in _walk(ast.parse(modules()[module].read_text())):
+        if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for node in _walk(fn):
+            if isinstance(node, ast.Import):
+                out.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                for a in node.names:
+                    full = f"{node.module}.{a.name}"
+                    out.add(full if full in known else node.module)
+    return out
+
+
+@pytest.mark.parametrize("module", sorted(modules()))
+def test_only_extras_are_imported_late(module):
+    late = {
+        name
+        for name in local_imports(module)
+        if name.split(".")[0] not in LAZY_EXTRAS and (module, name) not in LAZY_OURS
+    }
+    assert not late, (
+        f"{module} imports {sorted(late)} inside a function: import it at the top (a lazy "
+        "import of a hard dependency hides the import graph), or list why here"
+    )
