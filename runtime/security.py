@@ -2,8 +2,8 @@
 
 Pure builders: no Zenoh import, no network; the only I/O is a ``stat`` of the key files so that a
 missing or world-readable key is reported by name instead of as Zenoh's "Unable to connect". The
-files are those of a key set made by `coordinator.keys` (``DIR/ca.pem``, ``DIR/NAME.pem``,
-``DIR/NAME.key``; the router's identity is ``router``); `coordinator.keys.load_identity` checks
+files are those of a key set made by `coordinator.certificates` (``DIR/ca.pem``, ``DIR/NAME.pem``,
+``DIR/NAME.key``; the router's identity is ``router``); `coordinator.certificates.load_identity` checks
 them in depth (signature, expiry, key match).
 
     bus = secure_bus(BusConfig(connect=("tcp/10.0.0.1:7447",)), keys_dir, "cf1")
@@ -60,7 +60,7 @@ WORLD = "world"
 DEPLOY = "deploy"
 SERVICES = (COORDINATOR, WORLD, DEPLOY)
 RESERVED = frozenset({"ca", ROUTER, *SERVICES})
-"""Names an agent id may not take (case-insensitive), as in `coordinator.keys`."""
+"""Names an agent id may not take (case-insensitive), as in `coordinator.certificates`."""
 
 TLS = "transport/link/tls"
 _ENDPOINT = re.compile(
@@ -304,7 +304,7 @@ def secure_client_extra(
     """``BusConfig.extra`` for a client with ``identity``'s certificate (mutual TLS).
 
     ``verify_name=False`` skips the check of the router certificate's name (the CA chain is still
-    checked); prefer adding the router's host to its certificate (`coordinator.keys`).
+    checked); prefer adding the router's host to its certificate (`coordinator.certificates`).
     """
     ca, cert, key = key_files(keys_dir, identity)
     return (
