@@ -25,7 +25,6 @@ import dataclasses
 import json
 import os
 import sys
-import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,7 @@ import tyro
 
 from coordinator.certificates import KeysError, add_agents, init_keys, load_keys
 from coordinator.inprocess import RunInterruptedError, run_in_process
-from coordinator.launch import DistributedRun, LaunchError, run_distributed
+from coordinator.launch import DistributedRun, LaunchError, launch_keys, run_distributed
 from coordinator.opscli import (
     AGENT_COMMANDS,
     ExportArgs,
@@ -232,26 +231,11 @@ def launch(cfg: LaunchConfig) -> int:
 
 @contextlib.contextmanager
 def _run_keys(cfg: LaunchConfig, agents: list[str]) -> Iterator[Path | None]:
-    """The key set of a secured launch: ``--keys DIR`` (which must hold every agent), or a
-    fresh one in a private temp folder, removed when the run ends; None when not secured."""
-    if not cfg.secure:
-        yield None
-        return
+    """`coordinator.launch.launch_keys` for the command line: its errors are bad input."""
     try:
-        if cfg.keys is not None:
-            missing = sorted(set(agents) - set(load_keys(cfg.keys).agents))
-            if missing:
-                raise CliError(
-                    f"--keys {cfg.keys}: no identity for {', '.join(missing)} "
-                    f"(coordinator keys add {cfg.keys} --agents {','.join(missing)})"
-                )
-            yield cfg.keys
-            return
-        with tempfile.TemporaryDirectory(prefix="ibr-keys-") as tmp:
-            folder = Path(tmp) / "keys"
-            init_keys(folder, agents)
+        with launch_keys(cfg.secure, cfg.keys, agents) as folder:
             yield folder
-    except KeysError as e:
+    except LaunchError as e:
         raise CliError(str(e)) from None
 
 

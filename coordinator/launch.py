@@ -8,6 +8,7 @@ process cleanly on Ctrl-C, and prints the same summary as the in-process mode.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import subprocess
@@ -15,6 +16,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,7 @@ from tqdm import tqdm
 
 from bus_schemas import keys
 from bus_schemas.messages import SchemaError, WorldState, decode
+from coordinator.certificates import KeysError, init_keys, load_keys
 from coordinator.record import Recorder
 from coordinator.sitl import takeoff_ticks, write_fleet
 from coordinator.summary import airborne_mask, record_to_result, summarize
@@ -43,6 +46,39 @@ from scenario.resolved import write_scenario
 
 class LaunchError(RuntimeError):
     """Raised when the distributed run cannot start or a process fails; the message says which."""
+
+
+@contextlib.contextmanager
+def launch_keys(
+    secure: bool, keys_dir: Path | None, agents: list[str]
+) -> Iterator[Path | None]:
+    """The key set of a secured launch: ``keys_dir`` (which must hold every agent), or a fresh one
+    in a private temp folder, removed when the run ends; None when not ``secure``.
+
+    Raises:
+        LaunchError: ``keys_dir`` without ``secure``, a key set missing an agent, or a bad one.
+    """
+    if not secure:
+        if keys_dir is not None:
+            raise LaunchError("--keys selects the key set of --secure: add --secure")
+        yield None
+        return
+    try:
+        if keys_dir is not None:
+            missing = sorted(set(agents) - set(load_keys(keys_dir).agents))
+            if missing:
+                raise LaunchError(
+                    f"--keys {keys_dir}: no identity for {', '.join(missing)} "
+                    f"(coordinator keys add {keys_dir} --agents {','.join(missing)})"
+                )
+            yield keys_dir
+            return
+        with tempfile.TemporaryDirectory(prefix="ibr-keys-") as tmp:
+            folder = Path(tmp) / "keys"
+            init_keys(folder, agents)
+            yield folder
+    except KeysError as e:
+        raise LaunchError(str(e)) from None
 
 
 @dataclasses.dataclass(frozen=True)

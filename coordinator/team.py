@@ -43,7 +43,7 @@ from bus_schemas.messages import (
     decode,
     encode,
 )
-from coordinator.launch import DistributedRun, LaunchError, run_distributed
+from coordinator.launch import DistributedRun, LaunchError, launch_keys, run_distributed
 from coordinator.ops import OpError, build_command, collect_status, send_command, set_prior_command
 from coordinator.records import (
     AgentRecord,
@@ -205,6 +205,8 @@ class Team:
         record: str | Path | None = None,
         no_stop_at_goal: bool = False,
         endpoint: str | None = None,
+        secure: bool = False,
+        keys: str | Path | None = None,
         ready_timeout_s: float = 120.0,
     ) -> Team:
         """Start a run as `coordinator launch` does (the world, one process per agent, the
@@ -215,7 +217,9 @@ class Team:
         ``scenario`` is a shipped name, a file, or a `Scenario`; ``overrides`` apply to it
         (``Overrides(seed=3, beta=0.5)``); ``no_stop_at_goal`` keeps the team flying once at
         its goals (for scripts that operate a live team). ``endpoint`` defaults to a free
-        loopback port, so scripts can run side by side.
+        loopback port, so scripts can run side by side. ``secure`` secures the run as
+        ``--secure`` does (mutual TLS and the router's ACL; a fresh key set, or ``keys``, which
+        must hold every agent), and this team speaks to it as ``coordinator``.
 
         Raises:
             TeamError: a bad scenario, a run that does not start, or no plan within
@@ -229,18 +233,24 @@ class Team:
             s = s.with_overrides(ov).with_overrides(order="simultaneous")
         except ValueError as e:
             raise TeamError(str(e)) from None
+        cleanup = contextlib.ExitStack()
+        try:
+            keys_dir = cleanup.enter_context(
+                launch_keys(secure, None if keys is None else Path(keys), s.ids)
+            )
+        except LaunchError as e:
+            raise TeamError(str(e)) from None
         run = DistributedRun(
             scenario=s,
             lockstep=lockstep,
             endpoint=endpoint or free_endpoint(),
             record=None if record is None else Path(record),
             sitl=sitl,
+            keys_dir=keys_dir,
         )
-        launched = _LaunchedRun(run)
+        launched = _LaunchedRun(run, cleanup)
         try:
-            team = cls(
-                _open_waiting(BusConfig(connect=(run.endpoint,)), 60.0, launched), launched.bus
-            )
+            team = cls(_open_waiting(launched.bus, 60.0, launched), launched.bus)
             team._run = launched
             team.wait_until(
                 lambda st: bool(st.agents) and all(a.plan_age_s is not None for a in st.agents),
@@ -427,9 +437,10 @@ def _open_waiting(bus: BusConfig, wait_s: float, run: _LaunchedRun | None = None
 class _LaunchedRun:
     """`run_distributed` on a thread of this process, as `coordinator launch` runs it."""
 
-    def __init__(self, run: DistributedRun) -> None:
-        self.run = run
-        self.bus = BusConfig(connect=(run.endpoint,), identity="coordinator")
+    def __init__(self, run: DistributedRun, cleanup: contextlib.ExitStack) -> None:
+        self.run, self._cleanup = run, cleanup  # the run's key set, removed after it
+        flags = BusFlags(connect=(run.endpoint,), keys=run.keys_dir, identity="coordinator")
+        self.bus = flags.to_bus(identity="coordinator")
         self._stop = threading.Event()
         self._done = threading.Event()
         self._summary: dict[str, Any] | None = None
@@ -459,6 +470,7 @@ class _LaunchedRun:
         if not self._done.is_set():
             self._stop.set()
         self._thread.join()
+        self._cleanup.close()
 
     def summary(self, timeout_s: float | None) -> RunSummary:
         if not self._done.wait(timeout_s):

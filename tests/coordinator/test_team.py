@@ -78,21 +78,34 @@ def test_connect_says_when_no_bus_answers():
     assert time.monotonic() - t0 < 20
 
 
-def test_a_launched_run_takes_a_prior_swap_and_gives_its_summary():
-    with Team.launch("swap-gap", overrides=Overrides(seed=2)) as team:
-        team.wait_until(lambda s: all(a.state == "planning" for a in s.agents), timeout_s=60)
+def test_a_launched_secured_run_takes_a_prior_swap_and_gives_its_summary():
+    # Secured (mutual TLS, the router's ACL, a fresh key set): the team speaks as coordinator
+    # over one TLS session; the plain launch is what the example scripts below run.
+    with Team.launch("swap-gap", overrides=Overrides(seed=2), secure=True) as team:
+        assert team.bus.secured and team.bus.connect[0].startswith("tls/")
+        st = team.wait_until(lambda s: all(a.state == "planning" for a in s.agents), timeout_s=60)
+        assert st.bus.secured and st.bus.identity == "coordinator"
         acks = team["cf2"].set_prior("informed:sigma=0.3")
         assert acks[0].prior_id.startswith("informed")
-        done = team.wait_until(lambda s: all(a.at_goal for a in s.agents), timeout_s=120)
-        assert done["cf2"].prior_kind == "informed"
+        team.wait_until(lambda s: s["cf2"].prior_kind == "informed", timeout_s=30, period_s=0.2)
+        # at the goals, or already ended there: a status after the world's end still says so
+        team.wait_until(lambda s: all(a.at_goal for a in s.agents), timeout_s=120)
         summary = team.summary(timeout_s=120)
     assert summary.scenario == "swap-gap" and summary.seed == 2
-    assert summary.success and summary.end_reason is not None
+    assert summary.success and summary.end_reason is not None and summary.secured
     assert summary["cf2"].prior.startswith("informed:") and summary["cf2"].reached_goal
     (change,) = summary["cf2"].changes
     assert change.what == "prior" and change.to.startswith("informed:") and change.tick > 0
     # the same record as the JSON the command line prints, both ways
     assert run_summary(summary.to_json()) == summary
+
+
+def test_a_launch_with_keys_that_miss_an_agent_is_refused_before_it_starts(tmp_path):
+    from coordinator.certificates import init_keys
+
+    init_keys(tmp_path / "keys", ["cf1"])
+    with pytest.raises(TeamError, match="no identity for cf2"):
+        Team.launch("swap-gap", secure=True, keys=tmp_path / "keys")
 
 
 def test_a_summary_needs_a_launched_run(run):
