@@ -49,6 +49,7 @@ from coordinator.opscli import (
 )
 from coordinator.summary import format_summary
 from runtime.process import stop_on_signals
+from runtime.security import tls_endpoint
 from runtime.session import DEFAULT_ENDPOINT, BusConfigError, open_session, router_config
 from scenario.files import Scenario, ScenarioError, load_scenario, shipped_scenarios
 from scenario.overrides import Overrides, OverridesArg
@@ -98,6 +99,9 @@ class LaunchConfig:
     """distributed: where the embedded bus listens"""
     record: Annotated[Path | None, tyro.conf.arg(metavar="MCAP")] = None
     """distributed: record every bus message"""
+    no_stop_at_goal: Annotated[bool, Plain] = False
+    """keep flying once every drone is at its goal (until --steps, land or estop): a live team to
+    operate"""
 
 
 @dataclass(frozen=True)
@@ -183,7 +187,10 @@ def resolve_scenario(cfg: LaunchConfig) -> Scenario:
         CliError: the scenario cannot be loaded or an override is bad.
     """
     try:
-        scenario = load_scenario(cfg.scenario).with_overrides(cfg.overrides)
+        overrides = cfg.overrides
+        if cfg.no_stop_at_goal:
+            overrides = dataclasses.replace(overrides, stop_at_goal=False)
+        scenario = load_scenario(cfg.scenario).with_overrides(overrides)
     except ScenarioError as e:
         raise CliError(str(e)) from None
     return scenario if cfg.in_process else scenario.with_overrides(order="simultaneous")
@@ -209,6 +216,8 @@ def launch(cfg: LaunchConfig) -> int:
                     view=cfg.view,
                     view_save=cfg.view_save,
                 )
+                if run.keys_dir is not None:
+                    _say_how_to_reach(run, kept=cfg.keys is not None)
                 try:
                     _, summary = run_distributed(run, stop)
                 except LaunchError as e:
@@ -227,6 +236,23 @@ def launch(cfg: LaunchConfig) -> int:
         if cfg.plot is not None:
             print(f"plot written to {cfg.plot}")
     return EXIT_PART_LOST if summary.get("part_lost") else EXIT_OK
+
+
+def _say_how_to_reach(run: DistributedRun, *, kept: bool) -> None:
+    """On a secured launch, where its keys are and the exact commands that reach it: a plain
+    `coordinator status` cannot (the bus is TLS only), and an operator who cannot e-stop the
+    run must not find that out when it matters."""
+    tls = tls_endpoint(run.endpoint)
+    flags = f"--connect {tls} --keys {run.keys_dir}"
+    where = "kept after the run" if kept else "removed when the run ends"
+    print(
+        f"coordinator: secured bus on {tls} (mutual TLS, the router's ACL); keys in "
+        f"{run.keys_dir} ({where}). From another terminal:\n"
+        f"  coordinator status {flags}\n"
+        f"  coordinator estop --all {flags}",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 @contextlib.contextmanager

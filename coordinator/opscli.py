@@ -207,7 +207,8 @@ def _session(bus: BusConfig):
     except BusConfigError as e:
         raise OpError(
             f"cannot reach the bus at {', '.join(bus.connect) or bus.listen}: is a run going "
-            f"(coordinator launch), or pass --connect ENDPOINT? ({e})"
+            f"(coordinator launch), or pass --connect ENDPOINT? A secured run listens for TLS "
+            f"only: pass the --connect tls/HOST:PORT --keys DIR its launch printed ({e})"
         ) from None
 
 

@@ -2,9 +2,9 @@
 
 Pure builders: no Zenoh import, no network; the only I/O is a ``stat`` of the key files so that a
 missing or world-readable key is reported by name instead of as Zenoh's "Unable to connect". The
-files are those of a key set made by `coordinator.certificates` (``DIR/ca.pem``, ``DIR/NAME.pem``,
-``DIR/NAME.key``; the router's identity is ``router``); `coordinator.certificates.load_identity` checks
-them in depth (signature, expiry, key match).
+files are those of a key set made by `coordinator.certificates` (``DIR/ca.pem``,
+``DIR/NAME.pem``, ``DIR/NAME.key``; the router's identity is ``router``);
+`coordinator.certificates.load_identity` checks them in depth (signature, expiry, key match).
 
     bus = secure_bus(BusConfig(connect=("tcp/10.0.0.1:7447",)), keys_dir, "cf1")
     bus = secure_bus(router_config("tcp/0.0.0.0:7447"), keys_dir, "router", agent_ids=ids)

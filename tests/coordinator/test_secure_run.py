@@ -82,3 +82,45 @@ def test_only_the_coordinators_certificate_commands_the_team(tmp_path):
         assert out.returncode == 0 and "cf1: ok" in out.stdout and "world: ok" in out.stdout
     finally:
         stop_all(procs)
+
+
+def test_a_secured_launch_says_how_to_reach_it_and_its_estop_command_works():
+    """`launch --secure` prints its key folder and the exact status and e-stop commands; run
+    from another terminal (a process of their own), they reach the TLS-only bus."""
+    ep = free_endpoint()
+    launch = subprocess.Popen(
+        [*console("coordinator", "coordinator.cli"), "launch", "swap-gap", "--secure",
+         "--no-stop-at-goal", "--steps", "5000", "--json", "--listen", ep],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env(),
+        stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        said = []
+        while not any(line.strip().startswith("coordinator estop") for line in said):
+            line = launch.stderr.readline()
+            assert line, f"launch ended without saying how to reach it: {''.join(said)}"
+            said.append(line)
+        text = "".join(said)
+        tls = "tls/" + ep.split("/", 1)[1]
+        assert f"secured bus on {tls}" in text and "removed when the run ends" in text
+        status_cmd = next(ln.split()[1:] for ln in said if ln.strip().startswith("coordinator status"))
+        estop_cmd = next(ln.split()[1:] for ln in said if ln.strip().startswith("coordinator estop"))
+        plain = coordinator("status", "--connect", ep)
+        assert plain.returncode == 1 and "A secured run listens for TLS only" in plain.stderr
+        deadline = time.monotonic() + 120
+        while True:  # the printed command, as the operator pastes it, until the team plans
+            st = coordinator(*status_cmd, "--json")
+            if st.returncode == 0:
+                snap = json.loads(st.stdout)
+                if snap["agents"] and all(a["state"] == "planning" for a in snap["agents"]):
+                    break
+            assert time.monotonic() < deadline, st.stderr
+            time.sleep(0.5)
+        assert snap["bus"]["secured"] and snap["bus"]["identity"] == "coordinator"
+        stop = coordinator(*estop_cmd)
+        assert stop.returncode == 0, stop.stderr
+        out, _ = launch.communicate(timeout=120)
+        summary = json.loads(out)
+        assert summary["secured"] and "stop" in summary["end_reason"], summary["end_reason"]
+    finally:
+        stop_all([launch])
