@@ -52,7 +52,7 @@ from runtime.process import (
     fetch_world_map,
     guarded,
 )
-from runtime.session import BusConfig, open_session
+from runtime.session import PROCESS_BUS_WAIT_S, BusConfig, open_session
 from runtime.supervision import Supervisor
 
 log = logging.getLogger("agent")
@@ -572,7 +572,7 @@ def run_agent(
     # Models sent by set-prior live here for the agent's lifetime and go with it.
     with (
         tempfile.TemporaryDirectory(prefix=f"ibr-{agent_id}-models-") as cache,
-        open_session(bus) as session,
+        open_session(bus, wait_s=PROCESS_BUS_WAIT_S, log=log, stop=stop) as session,
     ):
         supervisor = Supervisor(session, stop, log, who=f"agent {agent_id}")
         supervisor.start()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib.util
 import json
 import os
 import sys
@@ -177,6 +178,11 @@ def check_launch(cfg: LaunchConfig) -> None:
         )
     if cfg.plot is not None and not cfg.plot.parent.is_dir():
         raise CliError(f"--plot: folder {str(cfg.plot.parent)!r} does not exist")
+    needs = [(cfg.sitl, "--sitl", "cflib", "deploy"), (cfg.view or cfg.view_save, "--view", "rerun",
+             "view")]  # fmt: skip
+    for wanted, flag, module, extra in needs:
+        if wanted and importlib.util.find_spec(module) is None:  # before anything starts
+            raise CliError(f"{flag} needs {module}: pip install -e '.[{extra}]'")
 
 
 def resolve_scenario(cfg: LaunchConfig) -> Scenario:

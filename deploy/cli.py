@@ -56,7 +56,7 @@ from runtime.process import (
     plan_from_sample,
     stop_on_signals,
 )
-from runtime.session import BusConfigError, BusFlags, BusFlagsArg, open_session
+from runtime.session import PROCESS_BUS_WAIT_S, BusConfigError, BusFlags, BusFlagsArg, open_session
 from runtime.supervision import Supervisor
 
 log = logging.getLogger("deploy")
@@ -238,7 +238,7 @@ def fly(
         the links failed, or the drones never got a pose and a plan to take off with.
     """
     bad = BadMessages(log)
-    with open_session(bus) as session:
+    with open_session(bus, wait_s=PROCESS_BUS_WAIT_S, log=log, stop=stop) as session:
         supervisor = Supervisor(session, stop, log, who="deploy")  # a lost bus lands the drones
         supervisor.start()
         try:

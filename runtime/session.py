@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import re
+import threading
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Literal
@@ -27,6 +31,7 @@ __all__ = [  # the value types are re-exported: a process needs only this module
     "DEFAULT_ENDPOINT",
     "DEFAULT_PORT",
     "MODES",
+    "PROCESS_BUS_WAIT_S",
     "BusConfig",
     "BusConfigError",
     "BusFlags",
@@ -37,6 +42,7 @@ __all__ = [  # the value types are re-exported: a process needs only this module
     "open_session",
     "router_config",
     "zenoh_config",
+    "zenoh_reason",
 ]
 
 
@@ -230,16 +236,53 @@ def _refuse_conflicts(cfg, pairs: list[tuple[str, str]], path: Path) -> None:
             )
 
 
-def open_session(bus: BusConfig):
+PROCESS_BUS_WAIT_S = 30.0
+"""How long a process started by hand (an agent, the world, ``deploy fly``) waits for the router
+to listen before it gives up: started in any order, they find each other."""
+
+_RUST_PLACE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_reason(e: BaseException) -> str:
+    """Zenoh's error text without the Rust source place it names (``at .../orchestrator.rs:447``),
+    which says nothing to a user."""
+    return _RUST_PLACE.sub("", str(e)).strip()
+
+
+def open_session(
+    bus: BusConfig,
+    *,
+    wait_s: float = 0.0,
+    log: logging.Logger | None = None,
+    stop: threading.Event | None = None,
+):
     """Open a Zenoh session; use it in a ``with`` block so that it is closed on exit.
 
+    A client whose router does not answer yet retries for up to ``wait_s`` (saying so once on
+    ``log``), so that processes started by hand need no order; ``stop`` ends the wait.
+
     Raises:
-        BusConfigError: the config is invalid or the endpoints cannot be used.
+        BusConfigError: the config is invalid, or the endpoints cannot be used within
+            ``wait_s``.
     """
-    try:
-        return zenoh.open(zenoh_config(bus))
-    except zenoh.ZError as e:
-        raise BusConfigError(
-            f"cannot open the Zenoh session ({bus.mode}, connect "
-            f"{list(bus.connect)}, listen {list(bus.listen)}): {e}"
-        ) from None
+    cfg = zenoh_config(bus)
+    deadline = time.monotonic() + wait_s
+    said = False
+    while True:
+        try:
+            return zenoh.open(cfg)
+        except zenoh.ZError as e:
+            reason = zenoh_reason(e)
+            if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
+                waited = f" (waited {wait_s:g} s)" if wait_s > 0 else ""
+                raise BusConfigError(
+                    f"cannot open the Zenoh session ({bus.mode}, connect "
+                    f"{list(bus.connect)}, listen {list(bus.listen)}){waited}: {reason}"
+                ) from None
+        if log is not None and not said:
+            log.warning(
+                "waiting up to %g s for the bus at %s (%s)", wait_s, ", ".join(bus.connect), reason
+            )
+            said = True
+        time.sleep(0.5)
+        cfg = zenoh_config(bus)  # a Config is consumed by zenoh.open

@@ -26,7 +26,7 @@ from runtime.process import (
     liveliness_change,
     plan_from_sample,
 )
-from runtime.session import BusConfig, open_session
+from runtime.session import PROCESS_BUS_WAIT_S, BusConfig, open_session
 from runtime.supervision import Supervisor
 from scenario.files import Scenario
 from scenario.groundtruth import World
@@ -433,7 +433,9 @@ class WorldRun:
     def run(self) -> dict:
         """Run the episode on the bus; return the run record."""
         cfg = self.cfg
-        with open_session(self.bus) as session:
+        with open_session(
+            self.bus, wait_s=PROCESS_BUS_WAIT_S, log=log, stop=self.stop
+        ) as session:
             supervisor = Supervisor(session, self.stop, log, who="sim-world")
             supervisor.start()
             self._declare(session)

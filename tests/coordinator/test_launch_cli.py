@@ -168,3 +168,21 @@ def test_scenarios_lists_every_shipped_scenario():
     assert out.returncode == 0
     for name in ("train", "env1", "env3-team", "swap-gap", "passage"):
         assert name in out.stdout
+
+
+@pytest.mark.parametrize(
+    ("flags", "module", "extra"),
+    [(["--sitl"], "cflib", "deploy"), (["--view-save", "run.rrd"], "rerun", "view")],
+)
+def test_a_missing_extra_is_named_before_anything_starts(monkeypatch, capsys, flags, module, extra):
+    import importlib.util
+
+    from coordinator import cli
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == module else real(name, *a)
+    )
+    monkeypatch.setattr(cli, "run_distributed", lambda *a: pytest.fail("the run started"))
+    assert cli.main(["launch", "swap-gap", *flags]) == 2
+    assert f"needs {module}: pip install -e '.[{extra}]'" in capsys.readouterr().err
