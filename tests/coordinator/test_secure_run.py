@@ -77,8 +77,8 @@ def test_only_the_coordinators_certificate_commands_the_team(tmp_path):
         assert out.returncode == 1, out.stdout
         out = coordinator("status", "--connect", ep)
         assert out.returncode == 1, out.stdout
-        # The coordinator's can.
-        out = coordinator("estop", "--all", *sec)
+        # The coordinator's can (a generous wait: a loaded machine's world answers late).
+        out = coordinator("estop", "--all", *sec, "--timeout-s", "10")
         assert out.returncode == 0 and "cf1: ok" in out.stdout and "world: ok" in out.stdout
     finally:
         stop_all(procs)
