@@ -43,7 +43,6 @@ from typing import Any
 import numpy as np
 from mcap.reader import make_reader
 
-from bus_schemas import keys
 from bus_schemas.messages import (
     AgentStatus,
     Command,
@@ -54,7 +53,7 @@ from bus_schemas.messages import (
     WorldState,
     decode,
 )
-from coordinator.record import RecordingError
+from coordinator.record import RecordingError, json_message_type
 
 log = logging.getLogger("coordinator.export")
 
@@ -83,22 +82,6 @@ class _Message:
     msg: Any
 
 
-def _kind(topic: str) -> type | None:
-    """The message type a recorded topic carries, or None for the derived channels."""
-    if topic == keys.WORLD_STATE:
-        return WorldState
-    if topic == keys.WORLD_MAP:
-        return WorldMap
-    if topic == keys.DEPLOY_STATUS:
-        return DeployStatus
-    parts = topic.split("/")
-    if len(parts) >= 4 and parts[0] == keys.PREFIX and parts[1] == "agent":
-        return {"plan": Plan, "status": AgentStatus, "cmd": Command}.get(parts[3])
-    if len(parts) >= 3 and parts[0] == keys.PREFIX and parts[-1] == "cmd":
-        return Command
-    return None
-
-
 def read_messages(path: Path, skipped: Counter) -> Iterator[_Message]:
     """The recording's bus messages in log-time order, decoded; what does not decode is
     counted in ``skipped`` by topic (the JSON and scene channels are derived, and left out).
@@ -109,7 +92,7 @@ def read_messages(path: Path, skipped: Counter) -> Iterator[_Message]:
     try:
         with open(path, "rb") as f:
             for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
-                kind = _kind(channel.topic)
+                kind = json_message_type(channel.topic)  # the recorder's own table
                 if kind is None or channel.message_encoding != "msgpack":
                     continue
                 try:
