@@ -7,6 +7,7 @@ import math
 import random
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -175,13 +176,15 @@ def collect_status(
     wait_s: float = 1.2,
     known_map: WorldMap | None = None,
     known_state: WorldState | None = None,
+    on_map: Callable[[WorldMap], None] | None = None,
 ) -> dict[str, Any]:
     """One snapshot of the team: the world's tick, clock and mode, and a row per agent.
 
     Agents are those of the world map, those holding a liveliness token, and those whose status
     arrived; an agent of the map without a token is ``lost``. ``known_map`` and ``known_state``
     stand in for the world's map and state when none is heard (a caller that followed the
-    run: after the world ended, its last state still says who reached the goal).
+    run: after the world ended, its last state still says who reached the goal); ``on_map``
+    is given the map when one is heard (so that such a caller need not ask for it again).
     """
     heard = _Heard()
     # Undeclared below: `watch` calls this every period on one session.
@@ -190,7 +193,10 @@ def collect_status(
         session.declare_subscriber(keys.DEPLOY_STATUS, heard.on_deploy),
         session.declare_subscriber(keys.WORLD_STATE, heard.on_state),
     ]
-    world = _world_map(session, 0.5) or known_map
+    heard_map = _world_map(session, 0.5)
+    if heard_map is not None and on_map is not None:
+        on_map(heard_map)
+    world = heard_map or known_map
     alive = _alive_ids(session, 0.5)
     bridge = any(r.ok is not None for r in session.liveliness().get(keys.DEPLOY_ALIVE, timeout=0.3))
     t_end = time.monotonic() + wait_s

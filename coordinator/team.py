@@ -54,7 +54,6 @@ from coordinator.records import (
 )
 from ibr_limits import check_beta, check_point
 from runtime.children import free_endpoint
-from runtime.process import WorldMapUnavailableError, fetch_world_map
 from runtime.session import (
     DEFAULT_ENDPOINT,
     BusConfig,
@@ -277,6 +276,9 @@ class Team:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _remember_map(self, world_map: WorldMap) -> None:
+        self._map = world_map
+
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
             self._state = decode(sample.payload.to_bytes(), WorldState, key=keys.WORLD_STATE)
@@ -288,11 +290,12 @@ class Team:
     def status(self, *, wait_s: float = 1.2) -> TeamStatus:
         """One snapshot of the team (`coordinator status`), waiting up to ``wait_s`` for every
         live agent's status."""
-        if self._map is None:
-            with contextlib.suppress(WorldMapUnavailableError):
-                self._map = fetch_world_map(self._session, timeout_s=0.5)
         snap = collect_status(
-            self._session, wait_s=wait_s, known_map=self._map, known_state=self._state
+            self._session,
+            wait_s=wait_s,
+            known_map=self._map,
+            known_state=self._state,
+            on_map=self._remember_map,
         )
         snap["bus"] = {
             "secured": self.bus.secured,

@@ -50,7 +50,8 @@ def test_only_the_coordinators_certificate_commands_the_team(tmp_path):
         start("bus", "coordinator.cli", "bus", "--listen", ep, "--keys", str(keys))
         time.sleep(1.5)
         sec = ["--connect", tls, "--keys", str(keys)]
-        start("world", "sim_world.process", "--scenario", "swap-gap", "--steps", "100000", *sec)
+        start("world", "sim_world.process", "--scenario", "swap-gap", "--steps", "100000",
+              "--no-stop-at-goal", *sec)  # fmt: skip
         for a in ("cf1", "cf2"):
             start(a, "agent.cli", "--id", a, "--max-rate-hz", "10", *sec)
         deadline = time.monotonic() + 60
