@@ -38,7 +38,7 @@ def on_status(sample) -> None:
 
 
 def main() -> None:
-    with open_session(BusConfig(connect=(sys.argv[1],))) as s:
+    with open_session(BusConfig(connect=(sys.argv[1],)), wait_s=30) as s:  # the router may start late
         s.liveliness().declare_subscriber(keys.ALL_ALIVE, on_alive, history=True)
         s.declare_subscriber(keys.ALL_STATUS, on_status)
         emit(kind="ready")
