@@ -421,20 +421,17 @@ class Team:
 
 
 def _open_waiting(bus: BusConfig, wait_s: float, run: _LaunchedRun | None = None) -> zenoh.Session:
-    """A session on ``bus``, retried until the router listens (``wait_s``)."""
-    deadline = time.monotonic() + wait_s
-    while True:
-        try:
-            return open_session(bus)
-        except BusConfigError as e:
-            if run is not None and run.ended:
-                raise TeamError(f"the run ended before its bus opened ({run.why()})") from None
-            if time.monotonic() > deadline:
-                raise TeamError(
-                    f"cannot reach the bus at {', '.join(bus.connect)} within {wait_s:g} s: is "
-                    f"a run going? ({e})"
-                ) from None
-            time.sleep(0.2)
+    """A session on ``bus``, retried until the router listens (``wait_s``; `open_session`'s own
+    wait), or until the launched ``run`` has ended."""
+    try:
+        return open_session(bus, wait_s=wait_s, stop=None if run is None else run.done)
+    except BusConfigError as e:
+        if run is not None and run.ended:
+            raise TeamError(f"the run ended before its bus opened ({run.why()})") from None
+        raise TeamError(
+            f"cannot reach the bus at {', '.join(bus.connect)} within {wait_s:g} s: is a run "
+            f"going? ({e})"
+        ) from None
 
 
 class _LaunchedRun:
@@ -458,6 +455,11 @@ class _LaunchedRun:
             self._error = e
         finally:
             self._done.set()
+
+    @property
+    def done(self) -> threading.Event:
+        """Set when the run has ended (for whatever reason)."""
+        return self._done
 
     @property
     def ended(self) -> bool:
