@@ -2,7 +2,9 @@
 the collision cost of its update reads (the other agents of Algorithm 1).
 
 A peer that is alive and has a fresh plan flies that plan, shifted by its age; any other is a
-fixed obstacle at its last known position.
+fixed obstacle at its last known position. Alive means both: its agent's token is on the bus,
+and the world's state does not mark its drone down (``DroneState.alive``: a Crazyflie whose link
+is lost is not flown, though its agent may still publish plans it will never fly).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ class PeerPredictions:
         clock)."""
         self.peers, self.H, self.fresh_ticks = peers, horizon, fresh_ticks
         self.reach_m, self.near_only = reach_m, near_only
-        self._positions: tuple | None = None  # (state, positions by id, ids, (N, 3))
+        self._positions: tuple | None = None  # (state, positions by id, ids, (N, 3), down)
         self._decoded: dict[str, tuple[Plan, np.ndarray]] = {}
 
     def positions_of(self, st: WorldState) -> dict[str, np.ndarray]:
@@ -40,7 +42,8 @@ class PeerPredictions:
         ids = [d.id for d in st.drones]
         P = np.array([d.position for d in st.drones], dtype=np.float64).reshape(-1, 3)
         pos = dict(zip(ids, P, strict=True))
-        self._positions = (st, pos, ids, P)
+        down = frozenset(d.id for d in st.drones if not d.alive)
+        self._positions = (st, pos, ids, P, down)
         return pos
 
     def array(
@@ -52,13 +55,16 @@ class PeerPredictions:
         position: np.ndarray | None,
     ) -> np.ndarray:
         """(P, H, 3) predictions [m] in map order at ``tick``: fresh plans shifted by age, else a
-        fixed obstacle at the peer's position in ``st_pos``.
+        fixed obstacle at the peer's position in ``st_pos``. A peer counts as ``alive`` only if
+        the world state `positions_of` converted last does not mark it down.
 
         With ``near_only`` and this drone's ``position``, only the peers that can reach it within
         the horizon count (`_in_reach`): a peer farther away adds no cost to any sample, and
         leaving it out saves the kernel the work.
         """
         peers = self.peers
+        if self._positions is not None:
+            alive = alive - self._positions[4]
         if self.near_only and position is not None:
             peers = self._in_reach(position)
         out = np.empty((len(peers), self.H, 3))
@@ -75,7 +81,7 @@ class PeerPredictions:
         """The peers that can reach ``position`` within the horizon (`reach_m`) by the positions
         of the world state `positions_of` converted last, in map order; a peer the state does
         not hold counts."""
-        _, st_pos, ids, P = self._positions
+        _, st_pos, ids, P, _ = self._positions
         near = np.flatnonzero(np.linalg.norm(P - position, axis=1) <= self.reach_m)
         close = {ids[i] for i in near}
         return [p for p in self.peers if p in close or p not in st_pos]

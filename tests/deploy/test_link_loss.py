@@ -68,3 +68,7 @@ def test_a_link_dropped_for_good_is_reported_lost_at_once_and_the_other_drone_fi
     assert summary["cf1"]["reason"].startswith("link lost while flying"), summary["cf1"]
     assert summary["cf2"]["final_phase"] == "landed" and summary["cf2"]["error"] == ""
     assert summary["cf2"]["extpos_rate_hz"] >= 50, summary["cf2"]
+    # cf2 reached its goal: cf1's agent plans on, but its drone is down, a fixed obstacle
+    record = json.loads((flight.tmp / "run.json").read_text())
+    assert record["reason"] == "all drones at their goals", record["reason"]
+    assert record["reached_step"][record["ids"].index("cf2")] >= 0

@@ -103,3 +103,6 @@ def test_a_radio_stalled_3_s_holds_only_its_own_drone(radio_flight):
     assert summary["cf1"]["final_phase"] == "lost", summary["cf1"]
     assert summary["cf2"]["final_phase"] == "landed" and summary["cf2"]["error"] == ""
     assert summary["cf2"]["extpos_rate_hz"] >= 50, summary["cf2"]
+    # cf2 reached its goal: cf1's agent plans on, but its drone is down, a fixed obstacle
+    record = json.loads((flight.tmp / "run.json").read_text())
+    assert record["reason"] == "all drones at their goals", record["reason"]

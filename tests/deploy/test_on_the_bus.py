@@ -18,7 +18,8 @@ from tests.support.crazyflies import factory
 
 def test_the_bridge_flies_from_the_agents_plans_and_obeys_estop(bus):
     # A simulating world publishes its drones' positions between ticks too, at 100 Hz.
-    bus.world("swap-gap", "--steps", "100000", "--state-rate-hz", "100")
+    # The team stays up (no end at the goals): the test asks the bridge mid-flight.
+    bus.world("swap-gap", "--steps", "100000", "--state-rate-hz", "100", "--no-stop-at-goal")
     bus.agent("cf1", "swap-gap", "--max-rate-hz", "20")
     bus.agent("cf2", "swap-gap", "--max-rate-hz", "20")
     bus.wait_status(
