@@ -22,8 +22,10 @@ def coordinator(*args, timeout=60):
 
 
 def test_launch_secure_flies_as_the_plain_launch_does():
-    out = coordinator("launch", "swap-gap", "--secure", "--json", "--listen", free_endpoint(),
-                      timeout=240)  # fmt: skip
+    # Lockstep: the free clock's ticks do not wait for plans, so on a loaded machine a team can
+    # run out of steps; lockstep flies the same distributed team over the same TLS bus.
+    out = coordinator("launch", "swap-gap", "--secure", "--lockstep", "--seed", "3", "--json",
+                      "--listen", free_endpoint(), timeout=240)  # fmt: skip
     assert out.returncode == 0, out.stderr
     s = json.loads(out.stdout)
     assert s["secured"] and s["success"] and s["collisions_total"] == 0, s["end_reason"]

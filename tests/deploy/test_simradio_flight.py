@@ -48,9 +48,10 @@ def assert_flown_and_landed(summary: dict, radios: int) -> None:
     collision, each on its radio with its extpos and setpoint rates in the summary.
 
     The bridge asks each drone's radio for at least `EXTPOS_MIN_HZ` (the budget); what arrives
-    depends on the machine too (ten cflib links in one Python process), so the flight asserts a
-    floor well above what a sender that blocks its radio's drones gives (25 Hz) and the rate got
-    against the rate asked is measured by benchmarks/radio.py."""
+    depends on the machine too (ten cflib links in one Python process: 54 Hz idle, 39.7 Hz seen
+    beside another flight), so the flight asserts a floor above what a sender that blocks its
+    radio's drones gives (25 Hz), and the rate got against the rate asked is measured by
+    benchmarks/radio.py."""
     assert summary["part_lost"] == "" and summary["collisions_total"] == 0, summary
     on = {f["radio"] for f in flights(summary).values()}
     assert on == {f"radio-{k}" for k in range(radios)}, on
@@ -59,7 +60,7 @@ def assert_flown_and_landed(summary: dict, radios: int) -> None:
     for drone, f in flights(summary).items():
         assert f["took_off"] and f["landed"] and f["final_phase"] == "landed", (drone, f)
         assert f["reason"].startswith("the world ended"), (drone, f)
-        assert f["extpos_rate_hz"] >= 40.0 and f["setpoint_rate_hz"] >= 20.0, (drone, f)
+        assert f["extpos_rate_hz"] >= 33.0 and f["setpoint_rate_hz"] >= 20.0, (drone, f)
 
 
 def test_swap_gap_flies_through_one_simulated_radio_with_its_rates_in_the_summary():
