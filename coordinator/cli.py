@@ -54,6 +54,7 @@ from coordinator.opscli import (
     WatchArgs,
     run_op,
 )
+from coordinator.sitl import AGENT_NICE_SITL
 from coordinator.summary import format_summary
 from runtime.process import stop_on_signals
 from runtime.security import tls_endpoint
@@ -111,6 +112,9 @@ class LaunchConfig:
     radio_loss: Annotated[str, tyro.conf.arg(metavar="LOSS[,LOSS...]")] = ""
     """with --radios: the chance that a packet or its ack is lost on radio 0, 1, ... (e.g. 0.1:
     10% on radio 0 only)"""
+    agent_nice: Annotated[int | None, tyro.conf.arg(metavar="N")] = None
+    """distributed: the agents' CPU niceness, 0..19 (default: 10 with --sitl, so that the bridge
+    and the simulated hardware go first on a small machine; else 0)"""
     listen: Annotated[str, tyro.conf.arg(metavar="ENDPOINT")] = DEFAULT_ENDPOINT
     """distributed: where the embedded bus listens"""
     record: Annotated[Path | None, tyro.conf.arg(metavar="MCAP")] = None
@@ -130,6 +134,9 @@ class BusArgs:
     For agents and worlds started by hand.
     """
 
+    agent_nice: Annotated[int | None, tyro.conf.arg(metavar="N")] = None
+    """distributed: the agents' CPU niceness, 0..19 (default: 10 with --sitl, so that the bridge
+    and the simulated hardware go first on a small machine; else 0)"""
     listen: Annotated[str, tyro.conf.arg(metavar="ENDPOINT")] = DEFAULT_ENDPOINT
     """where to listen"""
     keys: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
@@ -196,6 +203,7 @@ def check_launch(cfg: LaunchConfig) -> None:
         )
     if cfg.run_dir is not None and cfg.in_process:
         raise CliError("--run-dir keeps the files of a distributed run: drop --in-process")
+    agent_nice(cfg)
     if cfg.run_dir is not None and cfg.run_dir.exists() and not cfg.run_dir.is_dir():
         raise CliError(f"--run-dir: {str(cfg.run_dir)!r} is a file, not a folder")
     radio_losses(cfg)
@@ -239,6 +247,21 @@ def radio_losses(cfg: LaunchConfig) -> tuple[float, ...]:
     return losses
 
 
+def agent_nice(cfg: LaunchConfig) -> int:
+    """The agents' CPU niceness (``--agent-nice``; by default `AGENT_NICE_SITL` with --sitl).
+
+    Raises:
+        CliError: out of 0..19, or given to an in-process run.
+    """
+    if cfg.agent_nice is None:
+        return AGENT_NICE_SITL if cfg.sitl else 0
+    if cfg.in_process:
+        raise CliError("--agent-nice sets the agent processes' priority: drop --in-process")
+    if not 0 <= cfg.agent_nice <= 19:
+        raise CliError(f"--agent-nice must be within 0..19, got {cfg.agent_nice}")
+    return cfg.agent_nice
+
+
 def resolve_scenario(cfg: LaunchConfig) -> Scenario:
     """The scenario the run flies: loaded once, with the overrides applied (and, distributed,
     the simultaneous order, which is the only one agents in separate processes can play).
@@ -279,6 +302,7 @@ def launch(cfg: LaunchConfig) -> int:
                     view=cfg.view,
                     view_save=cfg.view_save,
                     run_dir=cfg.run_dir,
+                    agent_nice=agent_nice(cfg),
                 )
                 if run.keys_dir is not None:
                     _say_how_to_reach(run, kept=cfg.keys is not None)

@@ -41,7 +41,7 @@ from runtime.session import (
     open_session,
     router_config,
 )
-from runtime.supervision import die_with_parent, launched_env
+from runtime.supervision import child_preexec, launched_env
 from scenario.files import Scenario
 from scenario.resolved import write_scenario
 
@@ -105,6 +105,7 @@ class DistributedRun:
     view: bool = False  # show the run live in the rerun viewer
     view_save: Path | None = None  # and/or save that view to an .rrd file
     run_dir: Path | None = None  # keep the run's files here (default: a temporary folder)
+    agent_nice: int = 0  # the agents' CPU niceness (`AGENT_NICE_SITL`: the flight path first)
 
     @property
     def clock(self) -> str:
@@ -232,7 +233,8 @@ READY = {
 class _Team:
     """The child processes of a run, each logging to its own file in ``logdir``."""
 
-    def __init__(self, cmds: dict[str, list[str]], logdir: Path) -> None:
+    def __init__(self, cmds: dict[str, list[str]], logdir: Path, nice: dict[str, int]) -> None:
+        """``nice``: the CPU niceness some children start with (`child_preexec`)."""
         self.logdir = logdir
         self.logs = {}
         self.procs: dict[str, subprocess.Popen] = {}
@@ -245,7 +247,7 @@ class _Team:
                     stderr=self.logs[name],
                     stdin=subprocess.DEVNULL,
                     env=launched_env(child_env()),
-                    preexec_fn=die_with_parent,  # the team goes with its launcher
+                    preexec_fn=child_preexec(nice.get(name, 0)),  # dies with its launcher
                     # Its own process group: a terminal's Ctrl-C reaches the launcher alone,
                     # which ends the run in order (`_Team.close`), the drones landed first.
                     process_group=0,
@@ -438,7 +440,7 @@ def run_distributed(
         with router:
             recorder, viewer = _observers(router, run)
             t0 = time.monotonic()
-            team = _Team(child_commands(run, tmpdir), tmpdir)
+            team = _Team(child_commands(run, tmpdir), tmpdir, dict.fromkeys(s.ids, run.agent_nice))
             try:
                 watch, lost = _follow(router, team, run, stop)
                 if stop.is_set() and run.sitl:

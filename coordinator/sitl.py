@@ -9,7 +9,8 @@ udp:// driver, which never blocks as its radio driver does: docs/deploy.md; or, 
     sim-radio       (--radios N) one process per radio, relaying to its drones' vehicles; the
                     drones are dealt round-robin, drone i to radio i mod N
     sim-world       --world-mode mocap --mocap-type sitl: the world relays those poses
-    agent           one per drone, planning from where the vehicles really are
+    agent           one per drone, planning from where the vehicles really are, at a lower
+                    CPU priority than the flight path (`AGENT_NICE_SITL`)
     deploy fly      a fleet file generated here: cflib's udp:// driver to the vehicles
 
 The world's clock counts the take-off too: T grows by the take-off's ticks. The run ends when the
@@ -33,6 +34,14 @@ from runtime.radio import RADIO_PACKETS_PER_S, sim_radio_uri
 from scenario.files import Scenario
 
 TAKEOFF_SPEED_MPS = 0.5  # climb rate of the generated fleet's take-off
+# The agents' CPU niceness in a --sitl run. On one small machine the agents' planning takes every
+# core there is, and the flight path (deploy fly's cflib links and senders, the world relaying
+# motion capture, the simulated radios and Crazyflies, which stand for hardware with its own
+# CPUs) got what was left: `launch crossing-20 --sitl --radios 4` on 2 cores streamed setpoints
+# at 8.8 of 30 Hz and extpos at 18-20 Hz. With the agents at niceness 10 the same run streamed
+# 30.0 and 46-48 Hz, every drone at its goal; an agent that gets less CPU plans less often, a
+# bridge that does loses its drones' tracking.
+AGENT_NICE_SITL = 10
 # deploy's pre-flight (deploy.preflight): parameters read back, the estimator reset and settled
 # (at least 10 samples 100 ms apart), on a loaded machine
 PREFLIGHT_S = 3.0

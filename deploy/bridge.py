@@ -30,7 +30,7 @@ from deploy.drone import DONE, FLYING, LANDED_SETTLE_S, FlownDrone, end_level, l
 from deploy.failsafe import FailSafe
 from deploy.fleet import Fleet
 from deploy.keepalive import Heartbeat, senders
-from deploy.link import DroneLink
+from deploy.link import DroneLink, close_links
 from deploy.plans import PlanRefusedError, check_plan, clamp_setpoint, limits
 from deploy.preflight import PreflightConfig, Preflights, run_preflight
 from deploy.radio_sender import Kind, RadioSenders
@@ -556,8 +556,4 @@ class Bridge(FailSafe):
             self.radios.flush()  # the disarms, and whatever else waits
             self.radios.stop()
             self.closing = True
-            for k, d in self.drones.items():
-                try:
-                    d.link.close()
-                except Exception as e:  # a link that will not close: log it, close the rest
-                    log.error("%s: closing the link failed: %s", k, e)
+            close_links(d.link for d in self.drones.values())

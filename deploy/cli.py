@@ -48,7 +48,7 @@ from bus_schemas.messages import (
 from deploy.bridge import Bridge
 from deploy.estop_local import LocalEstop, estop_links
 from deploy.fleet import Fleet, FleetError, load_fleet
-from deploy.link import LinkError, LinkFactory, cflib_factory
+from deploy.link import LinkError, LinkFactory, cflib_factory, close_links
 from deploy.preflight import ESTIMATORS, KALMAN, run_preflight
 from deploy.startup import MOCAP_HZ, LinkPings, Startup, budget_report, start_fleet
 from runtime.poses import FreshPoses, StateOrder
@@ -99,8 +99,7 @@ def check(fleet: Fleet, timeout_s: float, mocap_hz: float = MOCAP_HZ) -> int:
                 line += _estimator_note(started.links[d.id])
             print(line)
     finally:
-        for link in started.links.values():
-            link.close()
+        close_links(started.links.values())
     lines, warnings = budget_report(fleet.enabled, mocap_hz, s.setpoint_rate_hz)
     print(f"  radios (motion capture at {mocap_hz:g} Hz, setpoints at {s.setpoint_rate_hz:g} Hz):")
     print("\n".join(lines))

@@ -16,7 +16,7 @@ import logging
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -281,6 +281,34 @@ class DroneLink:
 
 LinkFactory = Callable[[DroneConfig, float], DroneLink]
 
+# How long `close_links` waits for the slowest link. cflib's ``Crazyflie.close_link`` joins its
+# incoming-packet thread with a 1 s timeout (``cflib/crazyflie/__init__.py``), so links closed
+# one after another took up to a second each: thirty landed drones kept `deploy fly` closing
+# for 30 s, past the launcher's wait, which killed it before it wrote its summary.
+CLOSE_S = 10.0
+
+
+def close_links(links: Iterable[DroneLink], timeout_s: float = CLOSE_S) -> None:
+    """Close every link at once, a thread each, waiting at most ``timeout_s`` in all; a link
+    that raises or does not close in time is logged by id, and the others close."""
+
+    def close(link: DroneLink) -> None:
+        try:
+            link.close()
+        except Exception as e:  # a link that will not close: logged, the others go on
+            log.error("%s: closing the link failed: %s", link.cfg.id, e)
+
+    threads = {
+        link.cfg.id: threading.Thread(target=close, args=(link,), daemon=True) for link in links
+    }
+    for t in threads.values():
+        t.start()
+    t_end = time.monotonic() + timeout_s
+    for k, t in threads.items():
+        t.join(max(0.0, t_end - time.monotonic()))
+        if t.is_alive():
+            log.error("%s: its link did not close within %.1f s", k, timeout_s)
+
 
 def _short(message: str) -> str:
     """cflib puts whole tracebacks into its error strings: keep the lines before them."""
@@ -428,8 +456,7 @@ def connect_fleet(
     for t in threads:
         t.join()
     if failures and not allow_partial:
-        for link in links.values():
-            link.close()
+        close_links(links.values())
         raise LinkError(
             "could not connect " + "; ".join(f"{k}: {v}" for k, v in sorted(failures.items()))
         )

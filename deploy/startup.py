@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 from deploy.budget import RadioBudget, radio_budget
 from deploy.fleet import DroneConfig, Fleet
-from deploy.link import DroneLink, LinkError, LinkFactory, connect_fleet
+from deploy.link import DroneLink, LinkError, LinkFactory, close_links, connect_fleet
 from runtime.radio import radio_of
 
 log = logging.getLogger("deploy")
@@ -181,25 +181,15 @@ def start_fleet(
         why = _battery_problem(d, got.get("battery_v"))
         answers[d.id] = DroneAnswer(d.id, d.uri, radio_of(d.uri), t, why=why, **got)
     out = Startup(links, answers)
-    for k in out.left_out:
-        if k in links:
-            _close(links.pop(k))
+    close_links([links.pop(k) for k in out.left_out if k in links])
     if require_all and out.left_out:
-        for link in links.values():
-            _close(link)
+        close_links(links.values())
         raise StartupError(
             "--require-all: left out " + "; ".join(f"{k}: {why}" for k, why in out.left_out.items())
         )
     for k, why in out.left_out.items():
         log.warning("%s: left out at start: %s", k, why)
     return out
-
-
-def _close(link: DroneLink) -> None:
-    try:
-        link.close()
-    except Exception as e:  # a link that will not close: logged, the others go on
-        log.error("%s: closing the link failed: %s", link.cfg.id, e)
 
 
 def _battery_problem(d: DroneConfig, battery_v: float | None) -> str:

@@ -40,6 +40,18 @@ def die_with_parent() -> None:
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+def child_preexec(nice: int = 0) -> Callable[[], None]:
+    """``preexec_fn`` for a launched child: `die_with_parent`, and ``nice`` (0..19) added to its
+    CPU niceness, a lower priority (a process may lower its own, never raise it)."""
+
+    def preexec() -> None:
+        die_with_parent()
+        if nice > 0:
+            os.nice(nice)
+
+    return preexec
+
+
 def launcher_pid() -> int | None:
     """The launcher's pid when this process was launched, else None."""
     value = os.environ.get(LAUNCHER_ENV, "")

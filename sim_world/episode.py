@@ -473,17 +473,20 @@ class WorldRun:
                     self._wait_for_poses()
                 self._wait_for_first_plans(t_wait)
                 reason = self._loop()
+                if self.estop.is_set():
+                    reason = "emergency stop"
+                elif supervisor.reason:
+                    reason = f"stopped at tick {self.tick}: {supervisor.reason}"
+                elif self.stop.is_set():
+                    reason = "interrupted"
+                # The end goes out at once: closing the pose source can take seconds (its
+                # thread's join), and a bridge that hears no state meanwhile lands its drones
+                # for lost tracking (thirty drones did, at the end of crossing-30 through --sitl).
+                self.pub.put(self._state(done=True, why=reason))
             finally:
                 if self.mocap is not None:
                     self.mocap.close()
             supervisor.close()
-            if self.estop.is_set():
-                reason = "emergency stop"
-            elif supervisor.reason:
-                reason = f"stopped at tick {self.tick}: {supervisor.reason}"
-            elif self.stop.is_set():
-                reason = "interrupted"
-            self.pub.put(self._state(done=True, why=reason))
             time.sleep(0.3)  # let the last state and any command reply leave before closing
         self.receiver.join(timeout=2.0)  # the session closed; see agent/node.py
         return self._record(reason)

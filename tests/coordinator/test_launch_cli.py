@@ -134,6 +134,8 @@ def test_human_summary_and_plot(tmp_path):
             ["launch", "env1", "--sitl", "--sitl-mocap=--rate 300"],
             "--sitl-mocap takes sim_crazyflie's --mocap-* flags (not --mocap-port), got '--rate'",
         ),
+        (["launch", "env1", "--agent-nice", "20"], "--agent-nice must be within 0..19, got 20"),
+        (["launch", "env1", "--in-process", "--agent-nice", "5"], "drop --in-process"),
     ],
 )
 def test_bad_input_exits_2_with_a_clear_message(args, message):

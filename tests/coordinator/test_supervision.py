@@ -219,3 +219,25 @@ def test_ctrl_c_of_a_sitl_launch_lands_the_drones_before_the_vehicles_stop(tmp_p
     assert offs and all(r["z"] < 0.1 for r in offs), offs  # no motors stopped in the air
     last = {r["id"]: r["event"] for r in rows if r["event"] in ("motors-on", "motors-off")}
     assert set(last.values()) == {"motors-off"}, last
+
+
+def test_the_agents_of_a_sitl_run_start_at_a_lower_cpu_priority(tmp_path):
+    """`launch --sitl`'s agents at niceness 10 (`AGENT_NICE_SITL`), every other part at 0: on
+    a small machine the flight path goes first (coordinator/sitl.py has the measurement)."""
+    from coordinator.cli import LaunchConfig, agent_nice
+    from coordinator.launch import _Team
+    from coordinator.sitl import AGENT_NICE_SITL
+
+    assert agent_nice(LaunchConfig(scenario="swap-gap", sitl=True)) == AGENT_NICE_SITL == 10
+    assert agent_nice(LaunchConfig(scenario="swap-gap")) == 0
+    assert agent_nice(LaunchConfig(scenario="swap-gap", sitl=True, agent_nice=0)) == 0
+    says = [sys.executable, "-c", "import os, sys; print('nice', os.nice(0), file=sys.stderr)"]
+    team = _Team({"world": says, "cf1": says}, tmp_path, {"cf1": AGENT_NICE_SITL})
+    try:
+        for p in team.procs.values():
+            assert p.wait(timeout=30) == 0
+    finally:
+        team.close()
+    base = os.nice(0)
+    assert (tmp_path / "world.log").read_text().split() == ["nice", str(base)]
+    assert (tmp_path / "cf1.log").read_text().split() == ["nice", str(min(19, base + 10))]
