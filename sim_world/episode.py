@@ -239,7 +239,10 @@ class WorldRun:
         saying every 5 s which are missing."""
         t_wait = time.monotonic()
         t_note = t_wait + 2.0
+        last_put = 0.0
         while not self.stop.is_set() and not set(self.ids) <= self.alive.snapshot():
+            if self.mocap is not None:
+                last_put = self._warm_up_state(last_put)
             missing = sorted(set(self.ids) - self.alive.snapshot())
             now = time.monotonic()
             if now - t_wait > self.cfg.start_timeout_s:
@@ -260,7 +263,7 @@ class WorldRun:
                     flush=True,
                 )
                 t_note = now + 5.0
-            self.stop.wait(0.05)
+            self.stop.wait(0.01)
 
     def _wait_for_first_plans(self, t_wait: float) -> None:
         """Free clock: the clock starts once every live agent has planned from tick 0 (the
@@ -278,12 +281,22 @@ class WorldRun:
                 if waiting:
                     log.warning("starting without a first plan from %s", ", ".join(waiting))
                 return
-            if time.monotonic() - last_put >= 0.2:
-                if self.mocap is not None:
-                    self._read_poses()
-                self.pub.put(self._state())
-                last_put = time.monotonic()
-            self.stop.wait(0.02)
+            last_put = self._warm_up_state(last_put)
+            self.stop.wait(0.01)
+
+    def _warm_up_state(self, last_put: float) -> float:
+        """Tick 0's state again if its period passed since ``last_put`` (returned: when it
+        last went out). ``mocap`` mode: the poses at the state rate (a bridge's pre-flight
+        waits on the estimates they feed; at 5 Hz thirty did not settle); else every 0.2 s."""
+        rate = self.cfg.state_rate_hz or 100.0
+        period = 1.0 / rate if self.mocap is not None else 0.2
+        now = time.monotonic()
+        if now - last_put < period:
+            return last_put
+        if self.mocap is not None:
+            self._read_poses()
+        self.pub.put(self._state())
+        return now
 
     def _lockstep_plans(self) -> dict[str, Plan]:
         """Wait for every live agent's final plan (round N_IBR) of this tick, up to the
@@ -466,10 +479,13 @@ class WorldRun:
             supervisor.start()
             self._declare(session)
             t_wait = time.monotonic()
-            self._wait_for_agents()
             try:
+                # Motion capture is relayed from the start (`_warm_up_state`): the drones'
+                # bridge checks each drone's estimate against it before any agent has joined.
                 if cfg.mode == "mocap":
                     self.mocap = open_pose_source(cfg.mocap_type, cfg.mocap_host, cfg.mocap_config)
+                self._wait_for_agents()
+                if self.mocap is not None:
                     self._wait_for_poses()
                 self._wait_for_first_plans(t_wait)
                 reason = self._loop()
