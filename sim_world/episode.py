@@ -480,8 +480,7 @@ class WorldRun:
             self._declare(session)
             t_wait = time.monotonic()
             try:
-                # Motion capture is relayed from the start (`_warm_up_state`): the drones'
-                # bridge checks each drone's estimate against it before any agent has joined.
+                # Motion capture relayed from the start: pre-flights wait on it (`_warm_up_state`)
                 if cfg.mode == "mocap":
                     self.mocap = open_pose_source(cfg.mocap_type, cfg.mocap_host, cfg.mocap_config)
                 self._wait_for_agents()
@@ -495,10 +494,11 @@ class WorldRun:
                     reason = f"stopped at tick {self.tick}: {supervisor.reason}"
                 elif self.stop.is_set():
                     reason = "interrupted"
-                # The end goes out at once: closing the pose source can take seconds (its
-                # thread's join), and a bridge that hears no state meanwhile lands its drones
-                # for lost tracking (thirty drones did, at the end of crossing-30 through --sitl).
-                self.pub.put(self._state(done=True, why=reason))
+                # The end at once, blocking rather than dropped: a bridge that hears the states
+                # stop without it lands for lost tracking (thirty did, ending crossing-30 --sitl)
+                session.put(keys.WORLD_STATE, self._state(done=True, why=reason),
+                            encoding="application/msgpack", express=True,
+                            congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
             finally:
                 if self.mocap is not None:
                     self.mocap.close()
