@@ -60,7 +60,7 @@ def test_thirty_drones_connect_and_answer_at_start(tmp_path):
         sim.wait(timeout=10)
 
 
-def launch_sitl(scenario: str, timeout_s: float) -> dict:
+def launch_sitl(scenario: str, timeout_s: float, *more: str) -> dict:
     out = subprocess.run(
         [
             *console("coordinator", "coordinator.cli"),
@@ -70,6 +70,7 @@ def launch_sitl(scenario: str, timeout_s: float) -> dict:
             "--json",
             "--listen",
             free_endpoint(),
+            *more,
         ],
         capture_output=True,
         text=True,
@@ -92,21 +93,23 @@ def assert_every_drone_flew_to_its_goal(s: dict) -> None:
         assert a["reached_goal"], a["id"]
 
 
+# Both fly since the agents run at a lower CPU priority than the flight path in a --sitl run
+# (`coordinator.sitl.AGENT_NICE_SITL`); before, they landed for lost tracking on 2 cores.
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="thirty connect and take off, but on 2 shared cores the pre-flight of some refuses "
-    "(kalman.varPZ unsettled) and the rest land for lost tracking (docs/deploy.md, Start-up)",
-    strict=False,
-)
 def test_thirty_drones_fly_crossing_30_through_sitl():
     assert_every_drone_flew_to_its_goal(launch_sitl("crossing-30", 900))
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="the world states now reach the bridge fresh, but on 2 shared cores the drones "
-    "still land for lost tracking in most runs while the links are pinged (docs/deploy.md)",
-    strict=False,
-)
 def test_twenty_drones_fly_crossing_20_through_sitl():
     assert_every_drone_flew_to_its_goal(launch_sitl("crossing-20", 900))
+
+
+@pytest.mark.slow
+def test_twenty_drones_on_four_simulated_radios_fly_crossing_20():
+    """Five drones per radio (the budget fits: docs/deploy.md): every drone at its goal, its
+    extpos near the rate asked (measured 46-48 Hz of 55) and its setpoints at 30 Hz."""
+    s = launch_sitl("crossing-20", 900, "--radios", "4")
+    assert_every_drone_flew_to_its_goal(s)
+    for a in s["agents"]:
+        assert a["flight"]["extpos_rate_hz"] >= 40 and a["flight"]["setpoint_rate_hz"] >= 25, a
