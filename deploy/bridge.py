@@ -487,7 +487,9 @@ class Bridge(FailSafe):
             d.action, d.reason = "land", why
             d.grounded(self.tick)
         d.last_step = None
-        log.warning("%s: landing: %s", name, why)
+        ended = self.world_done and why == f"the world ended ({self.world_done})"
+        level = end_level(self.world_done) if ended else logging.WARNING  # a normal end: INFO
+        log.log(level, "%s: landing: %s", name, why)
 
     def _supervisor_out(self, name: str, d: FlownDrone) -> bool:
         """True (and the drone is out: stopped, no more setpoints) once its supervisor reports

@@ -1,5 +1,6 @@
 """The bridge against cflib's real classes, autospec'd: every call is the real API."""
 
+import logging
 import threading
 import time
 
@@ -265,3 +266,21 @@ def test_a_parameter_write_waits_for_the_values_read_and_names_the_drone_when_th
         links["cf1"].write_param("kalman.pNAcc_xy", 0.5, timeout_s=0.1)
     assert time.monotonic() - t0 < 1.0  # bounded by us, not by cflib's own 60 s
     made["cf1"][0].param.set_value.assert_not_called()
+
+
+@pytest.mark.parametrize(
+    ("reason", "level"),
+    [("all drones at their goals", logging.INFO), ("interrupted", logging.WARNING)],
+)
+def test_a_landing_at_the_worlds_normal_end_is_no_warning(caplog, reason, level):
+    b, _ = flying_bridge(2, takeoff_duration_s=0.01)
+    for name in ("cf1", "cf2"):
+        b.on_plan(name, np.tile([1.0, 1.0, 0.5], (20, 1)), 0.2, 1.0)
+        b.on_pose(name, np.array([1.0, 1.0, 0.5]), 1.1)
+    with caplog.at_level(logging.INFO, logger="deploy"):
+        b.on_world_done(reason)
+        d = b.step(1.1)
+    assert d["cf1"][0] == Action.LAND
+    landing = [r for r in caplog.records if "landing: the world ended" in r.getMessage()]
+    assert landing and {r.name for r in landing} == {"deploy"}
+    assert {r.levelno for r in landing} == {level}
