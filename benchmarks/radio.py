@@ -4,6 +4,7 @@ e-stop of every drone takes, and how fast the simulated fleet runs.
     python benchmarks/radio.py                 # 2, 6, 10, 20 drones on 1 and 2 radios; RTF 10/20/50
     python benchmarks/radio.py --quick         # 2 and 6 drones on 1 and 2 radios; RTF 10
     python benchmarks/radio.py --json
+    python benchmarks/radio.py --case 10x2 --estop-runs 30   # ten drones, two radios, 30 e-stops
 
 Links: the simulated Crazyflies in one process (``sim_crazyflie``, their events to a file), one
 ``sim-radio`` process per radio (drone i on radio i mod N, as ``coordinator launch --radios``),
@@ -89,6 +90,19 @@ def _senders(uris: dict[str, str]) -> RadioSenders:
     return RadioSenders(uris, rate)
 
 
+def _streaming(
+    uris: dict[str, str], scfs: dict
+) -> tuple[RadioSenders, threading.Event, threading.Thread]:
+    """New senders for these links, started, and a thread streaming through them (`_stream`)
+    until the event is set."""
+    senders = _senders(uris)
+    senders.start()
+    stop = threading.Event()
+    stream = threading.Thread(target=_stream, args=(senders, scfs, stop))
+    stream.start()
+    return senders, stop, stream
+
+
 def _stream(senders: RadioSenders, scfs: dict, stop: threading.Event) -> None:
     """Offer every drone's pose at `MOCAP_HZ`, its setpoint and keep-alive at the bridge's rates
     (`SAFETY`), from one thread, as the bridge's motion-capture, flight and keep-alive loops."""
@@ -138,8 +152,10 @@ def _estop_ms(senders: RadioSenders, scfs: dict, events: Path) -> float:
     return float("nan")
 
 
-def radio_case(n: int, radios: int, stream_s: float, cache: str) -> dict:
-    """``n`` drones on ``radios`` simulated radios (see the module docstring)."""
+def radio_case(n: int, radios: int, stream_s: float, cache: str, estop_runs: int = 1) -> dict:
+    """``n`` drones on ``radios`` simulated radios (see the module docstring); the e-stop of all
+    ``estop_runs`` times, each while they stream (the vehicles stay stopped: an e-stop's
+    arrival is what is timed, and the radio carries the same streams)."""
     ids = [f"cf{i + 1}" for i in range(n)]
     tmp = Path(tempfile.mkdtemp(prefix="radio-bench-"))
     ports = dict(zip(ids, free_ports(n, socket.SOCK_DGRAM), strict=True))
@@ -155,19 +171,20 @@ def radio_case(n: int, radios: int, stream_s: float, cache: str) -> dict:
             procs.append(_start(cmd, tmp / f"{name}.log", "sim_radio ready:"))
         uris = radio_uris(plans)
         scfs, connect_s = _open_links(uris, cache)
-        senders = _senders(uris)
-        senders.start()
-        stop = threading.Event()
-        stream = threading.Thread(target=_stream, args=(senders, scfs, stop))
-        stream.start()
+        senders, stop, stream = _streaming(uris, scfs)
         time.sleep(1.0)  # the streams settled
         before = [_stats(tmp, p.name) for p in plans]
         time.sleep(stream_s)
         after = [_stats(tmp, p.name) for p in plans]
-        estop_ms = _estop_ms(senders, scfs, events)
-        stop.set()
-        stream.join()
-        senders.stop()
+        estops = []
+        for k in range(estop_runs):
+            if k:  # an e-stop holds a drone's packets in its sender: fresh senders, streaming
+                senders, stop, stream = _streaming(uris, scfs)
+                time.sleep(0.5)
+            estops.append(_estop_ms(senders, scfs, events))
+            stop.set()
+            stream.join()
+            senders.stop()
         for s in scfs.values():
             s.close_link()
     finally:
@@ -192,7 +209,10 @@ def radio_case(n: int, radios: int, stream_s: float, cache: str) -> dict:
         "extpos_hz_min": round(min(extpos), 1),
         "extpos_hz_asked": round(asked_hz, 1),
         "setpoint_hz_min": round(min(setpoints), 1),
-        "estop_last_ms": round(estop_ms, 1),
+        "estop_last_ms": round(estops[0], 1),
+        "estop_runs": estop_runs,
+        "estop_last_ms_p50": round(statistics.median(estops), 1),
+        "estop_last_ms_max": round(max(estops), 1),
     }
 
 
@@ -244,17 +264,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--stream-s", type=float, default=5.0, help="seconds of extpos per case")
     ap.add_argument("--rtf-s", type=float, default=5.0, help="seconds per real-time case")
+    ap.add_argument("--estop-runs", type=int, default=1, help="e-stops of all per case")
+    ap.add_argument("--case", metavar="NxR", help="only N drones on R radios (e.g. 10x2)")
     args = ap.parse_args(argv)
-    sizes, rtf_sizes = ((2, 6), (10,)) if args.quick else ((2, 6, 10, 20), (10, 20, 50))
+    if args.estop_runs < 1:
+        ap.error(f"--estop-runs must be >= 1, got {args.estop_runs}")
+    cases = [(n, r) for n in ((2, 6) if args.quick else (2, 6, 10, 20)) for r in (1, 2)]
+    rtf_sizes = (10,) if args.quick else (10, 20, 50)
+    if args.case:
+        try:
+            n, r = (int(x) for x in args.case.lower().split("x"))
+        except ValueError:
+            ap.error(f"--case: expected NxR (drones x radios), got {args.case!r}")
+        if not (1 <= r <= 16 and r <= n <= 100):
+            ap.error(f"--case: 1..16 radios and 1..100 drones, at least one a radio: {args.case!r}")
+        cases, rtf_sizes = [(n, r)], ()
     cache = tempfile.mkdtemp(prefix="radio-bench-toc-")
     fill_cache(cache)
     out = {"budget_packets_per_s": RADIO_PACKETS_PER_S, "mocap_hz": MOCAP_HZ,
            "radio": [], "rtf": []}  # fmt: skip
-    for n in sizes:
-        for radios in (1, 2):
-            out["radio"].append(radio_case(n, radios, args.stream_s, cache))
-            if not args.json:
-                print(out["radio"][-1], flush=True)
+    for n, radios in cases:
+        out["radio"].append(radio_case(n, radios, args.stream_s, cache, args.estop_runs))
+        if not args.json:
+            print(out["radio"][-1], flush=True)
     for n in rtf_sizes:
         out["rtf"].append(rtf_case(n, args.rtf_s))
         if not args.json:
