@@ -276,6 +276,10 @@ class DroneLink:
         self.cf.disconnected.add_callback(lambda _uri: on_lost(self.cfg.id, "disconnected"))
 
     def close(self) -> None:
+        """Close the link, cflib's latency pings stopped first: closing a ``udp://`` link under
+        a running ping thread let it send on the closed socket, and cflib's error handler then
+        tried to join that same thread from inside it (a ``RuntimeError`` in ``ping_thread``)."""
+        self.cf.link_statistics.latency.stop()
         self._close()
 
 
