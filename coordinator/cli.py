@@ -134,9 +134,6 @@ class BusArgs:
     For agents and worlds started by hand.
     """
 
-    agent_nice: Annotated[int | None, tyro.conf.arg(metavar="N")] = None
-    """distributed: the agents' CPU niceness, 0..19 (default: 10 with --sitl, so that the bridge
-    and the simulated hardware go first on a small machine; else 0)"""
     listen: Annotated[str, tyro.conf.arg(metavar="ENDPOINT")] = DEFAULT_ENDPOINT
     """where to listen"""
     keys: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None

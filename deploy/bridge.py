@@ -266,6 +266,10 @@ class Bridge(FailSafe):
             log.log(end_level(reason), "the world ended (%s): landing every drone", reason)
         self.world_done = reason or "ended"
 
+    def _world_end(self) -> str:
+        """The reason a drone lands at the world's end."""
+        return f"the world ended ({self.world_done})"
+
     def on_telemetry(self, drone: str, data: dict) -> None:
         d = self.drones.get(drone)
         if d is not None:
@@ -417,7 +421,7 @@ class Bridge(FailSafe):
         if action == Action.FLY and target is None:
             action, why = Action.HOVER, "no plan that can be flown"
         if self.world_done and action < Action.LAND:
-            action, why = Action.LAND, f"the world ended ({self.world_done})"
+            action, why = Action.LAND, self._world_end()
         if action == Action.ESTOP:
             self._estop(name, d, why)
             return action, why
@@ -487,7 +491,7 @@ class Bridge(FailSafe):
             d.action, d.reason = "land", why
             d.grounded(self.tick)
         d.last_step = None
-        ended = self.world_done and why == f"the world ended ({self.world_done})"
+        ended = self.world_done and why == self._world_end()
         level = end_level(self.world_done) if ended else logging.WARNING  # a normal end: INFO
         log.log(level, "%s: landing: %s", name, why)
 

@@ -12,6 +12,9 @@ import pytest
 
 from bus_schemas import keys
 from bus_schemas.messages import WorldState, decode
+from coordinator.cli import LaunchConfig, agent_nice
+from coordinator.launch import _Team
+from coordinator.sitl import AGENT_NICE_SITL
 from runtime.session import BusConfig, open_session
 from tests.support.bus import child_env, free_endpoint
 from tests.support.clis import console, stop_all
@@ -224,10 +227,6 @@ def test_ctrl_c_of_a_sitl_launch_lands_the_drones_before_the_vehicles_stop(tmp_p
 def test_the_agents_of_a_sitl_run_start_at_a_lower_cpu_priority(tmp_path):
     """`launch --sitl`'s agents at niceness 10 (`AGENT_NICE_SITL`), every other part at 0: on
     a small machine the flight path goes first (coordinator/sitl.py has the measurement)."""
-    from coordinator.cli import LaunchConfig, agent_nice
-    from coordinator.launch import _Team
-    from coordinator.sitl import AGENT_NICE_SITL
-
     assert agent_nice(LaunchConfig(scenario="swap-gap", sitl=True)) == AGENT_NICE_SITL == 10
     assert agent_nice(LaunchConfig(scenario="swap-gap")) == 0
     assert agent_nice(LaunchConfig(scenario="swap-gap", sitl=True, agent_nice=0)) == 0
